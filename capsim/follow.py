@@ -18,6 +18,13 @@ y_hat = 0 the step is a plain translation (0, u_y, u_z) and rotation Ry(u_theta_
 Rz(u_theta_z) of the sensor frame.) The target starts at the sensor's pose and integrates the
 steps, so the arm's compliant lag does not slow the advance.
 
+Roll. The sensor cannot see its roll about the limb axis (a cylinder looks the same from every
+side), and the four actions do not set it: yawing about the normal of a pitched sensor (up a
+60 deg forearm, then round a 90 deg elbow) would turn the pitch into roll and leave the pad on
+the side of the upper arm. So each new target is rolled about its own x axis until its y axis is
+horizontal (`level`), as a Cartesian controller that holds the tool's roll in the robot's frame
+does; on a limb lying on a support the pad then stays on the top of the limb.
+
 Timing. `start` holds the arm still for one window (0.5 s) so that the first estimate has
 50 samples. Then each control period: the policy maps the window to u, `act` applies it and
 runs the physics for 0.1 s, sampling the sensor every 10 ms. A trial stops at the force
@@ -62,6 +69,7 @@ __all__ = [
     "PoseEstimator",
     "SensorModel",
     "label_pose",
+    "level",
     "step_transform",
 ]
 
@@ -195,6 +203,19 @@ def label_pose(y: np.ndarray) -> np.ndarray:
     return pose
 
 
+def level(pose: np.ndarray) -> np.ndarray:
+    """`pose` (4, 4) rolled about its own x axis until its y axis is horizontal (z axis up)."""
+    x = pose[:3, 0]
+    y = np.cross([0.0, 0.0, 1.0], x)
+    norm = np.linalg.norm(y)
+    if norm < 1e-6:
+        raise ValueError("the sensor's x axis is vertical; its roll is undefined")
+    out = pose.copy()
+    out[:3, 1] = y / norm
+    out[:3, 2] = np.cross(x, out[:3, 1])
+    return out
+
+
 def step_transform(estimate: np.ndarray, action: np.ndarray) -> np.ndarray:
     """D = L(y_hat)^-1 L(y_hat + u) (4, 4): the action as a motion of the sensor frame."""
     estimate, action = np.asarray(estimate, dtype=float), np.asarray(action, dtype=float)
@@ -304,7 +325,7 @@ class Follower:
         self.actions.append(action.copy())
         advance = np.eye(4)
         advance[0, 3] = ADVANCE_SPEED * CONTROL_PERIOD
-        self.target = self.target @ step_transform(estimate, action) @ advance
+        self.target = level(self.target @ step_transform(estimate, action) @ advance)
         self.controller.set_target(self.target)
         self._run_period()
 

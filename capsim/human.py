@@ -377,10 +377,14 @@ def transform_capsules(capsules: np.ndarray, T: np.ndarray) -> np.ndarray:
 JOINT_BLEND = 0.03  # half-width (m) of the zone about a joint where the label blends between segments
 
 
-def _capsule_label(origin: np.ndarray, R: np.ndarray, start: np.ndarray, axis: np.ndarray, radius: float) -> np.ndarray:
+def _capsule_label(origin: np.ndarray, R: np.ndarray, start: np.ndarray, axis: np.ndarray, radius: float,
+                   forward: int | None) -> np.ndarray:
     """Label of the sensor (origin, rotation R) relative to one capsule's infinite axis line."""
     x_s, z_s = R[:, 0], R[:, 2]
-    X = axis if axis @ x_s >= 0 else -axis
+    if forward is None:
+        X = axis if axis @ x_s >= 0 else -axis
+    else:
+        X = forward * axis
     Z = z_s - (z_s @ X) * X
     norm = math.sqrt(Z @ Z)
     if norm < 1e-9:
@@ -399,7 +403,7 @@ def _capsule_label(origin: np.ndarray, R: np.ndarray, start: np.ndarray, axis: n
     )
 
 
-def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray) -> np.ndarray:
+def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray, forward: int | None = None) -> np.ndarray:
     """Label y = (p_y, p_z, theta_y, theta_z) (m, m, rad, rad) of a sensor pose relative to a limb.
 
     `T_world_sensor` (4, 4) is the sensor frame in the world (origin at the centre of the
@@ -409,7 +413,9 @@ def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray) -> np.n
 
     Against one capsule, with axis line L (unit direction u) and radius r, the limb frame is:
 
-    - X_l = +-u, the sign making X_l . x_s >= 0;
+    - X_l = +-u: `forward` * u when `forward` (+1 or -1) gives the direction of travel along the
+      chain, else the sign making X_l . x_s >= 0 (the two agree while |theta_z| < 90 deg; past a
+      sharp bend, such as a 90 deg elbow, only the travel direction says which way to turn);
     - Z_l = the sensor's z axis made perpendicular to X_l (normalised): the frame in which the
       sensor has no roll, so the sensor's rotation in the limb frame is exactly
       Ry(theta_y) @ Rz(theta_z);
@@ -435,6 +441,8 @@ def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray) -> np.n
     """
     T = _rigid_transform(T_world_sensor)
     capsules = _capsule_array(capsules_world)
+    if forward not in (None, 1, -1):
+        raise ValueError(f"forward must be None, 1 or -1, got {forward!r}")
     if capsules.ndim != 2 or len(capsules) == 0:
         raise ValueError(f"capsules must have shape (M, 7) with M >= 1, got {capsules.shape}")
     starts, ends, radii = capsules[:, :3], capsules[:, 3:6], capsules[:, 6]
@@ -457,5 +465,5 @@ def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray) -> np.n
     weights = np.cumprod(np.concatenate([[1.0], past])) * (1.0 - np.concatenate([past, [0.0]]))
     label = np.zeros(4)
     for i in np.flatnonzero(weights):
-        label += weights[i] * _capsule_label(origin, R, starts[i], axes[i], radii[i])
+        label += weights[i] * _capsule_label(origin, R, starts[i], axes[i], radii[i], forward)
     return label

@@ -3,14 +3,16 @@
 The paper spreads powder along the path on the limb and counts a trial a success when the robot
 "removed all visible powder". Here the powder is a grid of particles on the limb's skin:
 
-- Where: on the segments the paper shows wiped (`SEGMENTS`: the lower leg, knee -> ankle, of
+- Where: on the segments the paper shows wiped (`SEGMENTS`: the lower leg, from the knee to where the leg traversal ends before the ankle, of
   the leg; the forearm and upper arm, wrist -> shoulder, of the arm), every SPACING (1 cm) along
   the axis, and
   across the top of the limb every SPACING of arc length within BAND_HALF_WIDTH (2 cm) either
   side of its top line (the line of the surface under the upward normal of the axis, as in
   `capsim.scene.surface_pose`). That band is the visible powder: the upward-facing strip that a
   camera above the limb sees and that the cloth (8.5 cm wide) covers when it is centred.
-  Particles ride on their capsule (they follow a moving limb).
+  Particles ride on their capsule (they follow a moving limb). Grid points inside a neighbouring
+  capsule (the first few cm of the shin under the thigh's rounded knee end, of the forearm under
+  the upper arm's at the elbow) lie under the skin and carry no powder.
 - Wiping: a wet cloth removes powder by sliding over it under pressure. A particle is in contact
   when it lies within the pad's footprint (its 11.5 x 8.5 cm bottom face, seen along the pad
   normal) and at most CONFORM_DEPTH (8 mm) beneath that face (the soft folded cloth drapes over
@@ -25,11 +27,12 @@ from __future__ import annotations
 import numpy as np
 
 from capsim import scene as scenes
+from capsim.meshing import closest_on_segments
 
-__all__ = ["BAND_HALF_WIDTH", "CONFORM_DEPTH", "MIN_FORCE", "SEGMENTS", "SPACING", "WIPE_DISTANCE", "Powder"]
+__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "CONFORM_DEPTH", "MIN_FORCE", "SEGMENTS", "SPACING", "WIPE_DISTANCE", "Powder"]
 
 SEGMENTS: dict[str, tuple[tuple[int, float, float], ...]] = {
-    "leg": ((1, 0.0, 1.0),),
+    "leg": ((1, 0.0, scenes.TRAVERSALS["leg"][-1][2]),),
     "arm": ((1, 1.0, 0.0), (0, 1.0, 0.0)),
 }
 """Powdered pieces of the limb: (capsule index, start fraction, end fraction), as scene.TRAVERSALS."""
@@ -44,6 +47,8 @@ MIN_FORCE = 1.0
 """Normal force (N) the pad must press with to wipe."""
 WIPE_DISTANCE = 0.02
 """Sliding (m) in contact that removes a particle."""
+BURIED_DEPTH = 0.001
+"""A grid point deeper than this (m) inside another capsule is under the skin, not on it."""
 PAD_GEOM = "washcloth"
 
 
@@ -67,7 +72,11 @@ class Powder:
         self._index = particles[:, 0].astype(int)
         self._fraction = particles[:, 1]
         self._angle = particles[:, 2]
-        self.slid = np.zeros(len(particles))
+        depth = closest_on_segments(self.positions(capsules), capsules)[1]
+        depth[np.arange(len(particles)), self._index] = np.inf
+        visible = depth.min(axis=1) > -BURIED_DEPTH
+        self._index, self._fraction, self._angle = self._index[visible], self._fraction[visible], self._angle[visible]
+        self.slid = np.zeros(len(self._index))
         """Sliding (m) of the pad in contact over each particle so far."""
         self._pad = scene.model.geom(PAD_GEOM).id
         self._half = scene.model.geom_size[self._pad]

@@ -77,17 +77,19 @@ _ATTACHMENT_BODIES = {"gown": "sleeve", "washcloth": "washcloth"}
 
 TRAVERSALS: dict[str, tuple[tuple[int, float, float], ...]] = {
     "arm": ((2, 0.5, 0.0), (1, 1.0, 0.0), (0, 1.0, 0.0)),
-    "leg": ((0, 0.2, 1.0), (1, 0.0, 1.0)),
+    "leg": ((0, 0.2, 1.0), (1, 0.0, 0.85)),
 }
 """Path of the tool along a limb: (capsule index, start fraction, end fraction) per segment,
 fractions from the capsule's proximal end. Arm: hand centre -> wrist -> elbow -> shoulder.
-Leg: thigh (20 % from the hip) -> knee -> ankle."""
+Leg: thigh (20 % from the hip) -> knee -> towards the ankle, ending 15 % of the shin before it,
+where the front edge of the 11.5 cm washcloth reaches the ankle (beyond, the rigid pad would
+run onto the rising foot)."""
 
 COLLECTION_LOCATIONS: dict[str, tuple[int, float]] = {
     "wrist": (1, 0.9),
     "forearm": (1, 0.5),
     "upper_arm": (0, 0.5),
-    "ankle": (1, 0.9),
+    "ankle": (1, 0.8),
     "shin": (1, 0.5),
     "knee": (0, 0.95),
 }
@@ -402,8 +404,9 @@ class Scene:
         return human.transform_capsules(self.limb_capsules_world(), np.linalg.inv(self.sensor_pose()))
 
     def label(self) -> np.ndarray:
-        """Ground-truth label (p_y, p_z, theta_y, theta_z) of the sensor relative to the limb now."""
-        return human.sensor_label(self.sensor_pose(), self.limb_capsules_world())
+        """Ground-truth label (p_y, p_z, theta_y, theta_z) of the sensor relative to the limb now, with
+        the limb axis pointing the way of the traversal (`human.sensor_label`'s `forward`)."""
+        return human.sensor_label(self.sensor_pose(), self.limb_capsules_world(), forward=int(_travel_direction(self.limb)))
 
     def ft_force(self) -> np.ndarray:
         """Force (3,) in newtons that the environment exerts on the tool, in F/T axes.

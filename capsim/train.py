@@ -32,8 +32,8 @@ from capsim import __version__, dataset as datasets, fileio
 from capsim.dataset import LABEL_NAMES, Dataset, Windows
 from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
-__all__ = ["TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser", "run", "split_by_trajectory",
-           "train_step"]
+__all__ = ["TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser", "progress_path", "run",
+           "split_by_trajectory", "train_step"]
 
 VALIDATION = "validation"
 
@@ -135,9 +135,42 @@ def _chunked(windows: Windows, fn: Callable[[np.ndarray], np.ndarray], desc: str
     return np.concatenate(parts)
 
 
+def progress_path(out: str | Path) -> Path:
+    """Where training keeps its state after every epoch (beside the checkpoint); removed once the
+    checkpoint is written."""
+    out = Path(out)
+    return out.with_name(f".{out.name}.progress")
+
+
+def _progress_key(data: Dataset, args: TrainArgs) -> dict:
+    """What a saved training state must match to be resumed."""
+    return {"data": str(Path(data.path).resolve()), "data_seed": data.meta["seed"], "windows": len(data.windows),
+            "epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
+            "val_fraction": args.val_fraction}
+
+
+def _load_progress(path: Path, key: dict) -> dict | None:
+    """The saved state at `path` (None if there is none); an error if it belongs to another run."""
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
+        raise ValueError(f"{path} holds no readable training state ({str(error).splitlines()[0]}); "
+                         "delete it to start over") from None
+    if not isinstance(state, dict) or state.get("key") != key:
+        raise ValueError(f"{path} holds the state of a training run with other data or flags; "
+                         "delete it or repeat that run's flags")
+    return state
+
+
 def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> tuple[Estimator, dict]:
     """Train the estimator on the windows `train` (validation loss on `val` after every epoch) and
-    fit the baseline on them; returns both with the training record (losses per epoch, wall time)."""
+    fit the baseline on them; returns both with the training record (losses per epoch, wall time).
+
+    After every epoch the state (weights, optimiser, batch-order generator, losses) is saved
+    atomically to `progress_path(args.out)`; a run started again with the same data and flags
+    resumes after the last saved epoch and ends with the same weights as an uninterrupted one."""
     started = time.perf_counter()
     h, device = data.meta["window"], torch.device(args.device)
     readings = data.windows.readings
@@ -154,8 +187,19 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
     generator = torch.Generator().manual_seed(args.seed)
     steps = math.ceil(len(train) / args.batch_size)
     history: dict[str, list[float]] = {"train_loss": [], "val_loss": []}
-    with tqdm(total=args.epochs * steps, desc="training", unit="step", dynamic_ncols=True) as bar:
-        for epoch in range(1, args.epochs + 1):
+    key, progress = _progress_key(data, args), progress_path(args.out)
+    earlier_wall_time = 0.0
+    state = _load_progress(progress, key)
+    if state is not None:
+        network.load_state_dict(state["network"])
+        optimiser.load_state_dict(state["optimiser"])
+        generator.set_state(state["generator"])
+        history = {name: list(values) for name, values in state["history"].items()}
+        earlier_wall_time = state["wall_time_s"]
+    done = len(history["train_loss"])
+    with tqdm(total=args.epochs * steps, initial=done * steps, desc="training", unit="step",
+              dynamic_ncols=True) as bar:
+        for epoch in range(done + 1, args.epochs + 1):
             network.train()
             order = train_t[torch.randperm(len(train), generator=generator).to(device)]
             total = torch.zeros((), device=device)
@@ -170,6 +214,10 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
             history["train_loss"].append(total.item() / len(train))
             history["val_loss"].append(_mean_loss(network, stream, starts[val_t], labels[val_t], h))
             bar.set_postfix(epoch=epoch, loss=f"{history['train_loss'][-1]:.4f}", val=f"{history['val_loss'][-1]:.4f}")
+            state = {"key": key, "network": network.state_dict(), "optimiser": optimiser.state_dict(),
+                     "generator": generator.get_state(), "history": history,
+                     "wall_time_s": earlier_wall_time + time.perf_counter() - started}
+            fileio.atomic_write_with(progress, lambda handle: torch.save(state, handle))
 
     free = float(np.mean([data.meta["free_space_counts"][e] for e in CENTRE_ELECTRODES]))
     windows = data.windows.subset(train)
@@ -180,7 +228,8 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
         "train_trajectories": len(np.unique(data.trajectory[train])),
         "val_trajectories": len(np.unique(data.trajectory[val])),
         "steps": args.epochs * steps, "loss_curve": history,
-        "wall_time_s": time.perf_counter() - started,
+        "wall_time_s": earlier_wall_time + time.perf_counter() - started,
+        "resumed_after_epoch": done,
     }
     info = {"epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
             "val_fraction": args.val_fraction, "data_seed": data.meta["seed"], "capsim_version": __version__,
@@ -302,6 +351,7 @@ def _run(args: TrainArgs) -> dict:
     train, val = split_by_trajectory(data.trajectory, args.val_fraction, args.seed)
     estimator, record = fit(data, train, val, args)
     estimator.save(args.out)
+    progress_path(args.out).unlink(missing_ok=True)
     evaluations = {VALIDATION: evaluate(estimator, data, val)}
     evaluations.update({name: evaluate(estimator, other) for name, other in extra.items()})
     report = {

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from capsim import evaluate
+from capsim import evaluate, scene as scenes
+from capsim.meshing import capsule_sdf
+from capsim.powder import BURIED_DEPTH, SPACING, Powder
 from capsim.follow import GroundTruth
 from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
 from capsim.sensor import Sensor
@@ -113,3 +115,20 @@ def test_bathing_wipes_powder_with_a_stand_in_sensor():
     assert metrics["stop"] == "end"
     assert 0 <= metrics["powder_remaining"] < metrics["powder_particles"]
     assert 0.5 < metrics["mean_force_n"] < 20.0
+
+
+def test_ground_truth_rounds_the_90_degree_elbow_and_wipes_the_arm():
+    metrics = evaluate.run_trial(evaluate.SCENARIOS["bathing-arm"], "participant1", 0, GroundTruth(),
+                                 sensor=Sensor(cover="gown"))["metrics"]
+    assert metrics["stop"] == "end" and not metrics["force_stop"]
+    assert metrics["powder_remaining"] <= 0.05 * metrics["powder_particles"]
+
+
+def test_no_powder_under_the_skin():
+    scene = scenes.build_scene("participant1", "bathing_leg", start_height=0.01)
+    powder = Powder(scene)
+    capsules = scene.limb_capsules_world()
+    assert np.all(capsule_sdf(powder.positions(capsules), capsules) > -BURIED_DEPTH)
+    shin = capsules[1]
+    grid = round(np.linalg.norm(shin[3:6] - shin[:3]) * scenes.TRAVERSALS["leg"][-1][2] / SPACING) + 1
+    assert len(powder) < grid * 5  # the first cm under the thigh's rounded end are left out

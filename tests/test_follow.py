@@ -22,6 +22,23 @@ def test_a_step_moves_the_label_by_the_action():
     np.testing.assert_allclose(plain[:3, :3], np.eye(3))
 
 
+def test_level_removes_roll_and_keeps_the_heading():
+    pitched = scene.surface_pose(np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.866, 0.03]), 0.5, 0.01, 1.0)
+    rolled = pitched.copy()
+    c, s = np.cos(0.7), np.sin(0.7)
+    rolled[:3, :3] = pitched[:3, :3] @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    level = follow.level(rolled)
+    np.testing.assert_allclose(level[:3, 0], rolled[:3, 0], atol=1e-12)
+    np.testing.assert_allclose(level[:3, 3], rolled[:3, 3])
+    assert abs(level[2, 1]) < 1e-12 and level[2, 2] > 0
+    np.testing.assert_allclose(level[:3, :3].T @ level[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(level, pitched, atol=1e-12)  # surface_pose has no roll
+    upright = np.eye(4)
+    upright[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    with pytest.raises(ValueError, match="vertical"):
+        follow.level(upright)
+
+
 def test_pd_law_uses_the_papers_gains():
     policy = follow.ContourPolicy(follow.GroundTruth(), follow.STATIC_GAINS, follow.DRESSING_TARGET)
     first = np.array([0.02, 0.07, 0.1, -0.1])

@@ -276,6 +276,22 @@ def test_label_straight_above_forearm(forearm_setup):
     np.testing.assert_allclose(sensor_label(T_back, caps), [0.0, 0.05, 0.0, 0.0], atol=1e-15)
 
 
+def test_label_axis_follows_the_travel_direction_past_90_degrees(forearm_setup):
+    caps, middle, R, radius = forearm_setup
+    above = middle + [0.0, 0.0, radius + 0.05]
+    turned = pose_matrix(R @ rot_z(math.radians(100)), above)  # x 10 deg past square to the arm
+    default = sensor_label(turned, caps)  # the axis flips to the sensor's side: -80 deg
+    assert math.degrees(default[3]) == pytest.approx(-80.0)
+    forward = sensor_label(turned, caps, forward=1)  # the arm's own direction: +100 deg
+    assert math.degrees(forward[3]) == pytest.approx(100.0)
+    np.testing.assert_allclose(sensor_label(turned, caps, forward=-1), default, atol=1e-12)
+    # within 90 deg both rules agree
+    near = pose_matrix(R @ rot_z(0.3), above)
+    np.testing.assert_allclose(sensor_label(near, caps, forward=1), sensor_label(near, caps), atol=1e-15)
+    with pytest.raises(ValueError, match="forward"):
+        sensor_label(near, caps, forward=2)
+
+
 def test_label_yaw_pitch_and_lateral(forearm_setup):
     caps, middle, R, radius = forearm_setup
     above = middle + [0.0, 0.0, radius + 0.05]

@@ -11,7 +11,7 @@ import pytest
 import torch
 from test_dataset import write_synthetic
 
-from capsim import dataset
+from capsim import dataset, train
 from capsim.estimator import HeightBaseline, Normalisation, load_estimator, make_network, Estimator
 from capsim.train import TrainArgs, errors, main, run, split_by_trajectory
 
@@ -104,6 +104,35 @@ def test_same_seed_same_model(tmp_path):
     a, b, c = weights(0, "a.pt"), weights(0, "b.pt"), weights(1, "c.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
+    data = write_synthetic(tmp_path / "data", iterations=8)
+    run(TrainArgs(data=data, out=tmp_path / "whole.pt", epochs=3))
+    whole = torch.load(tmp_path / "whole.pt", weights_only=True)
+    assert not train.progress_path(tmp_path / "whole.pt").exists()
+
+    save = train.fileio.atomic_write_with
+    saved: list[Path] = []
+
+    def save_then_stop(path, write):
+        save(path, write)
+        saved.append(Path(path))
+        if Path(path) == train.progress_path(tmp_path / "resumed.pt") and len(saved) == 2:
+            raise KeyboardInterrupt  # killed after its second epoch
+
+    monkeypatch.setattr(train.fileio, "atomic_write_with", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3))
+    monkeypatch.setattr(train.fileio, "atomic_write_with", save)
+    assert not (tmp_path / "resumed.pt").exists() and train.progress_path(tmp_path / "resumed.pt").is_file()
+    with pytest.raises(ValueError, match="other data or flags"):
+        run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3, seed=1))
+    report = run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3))
+    resumed = torch.load(tmp_path / "resumed.pt", weights_only=True)
+    assert report["training"]["resumed_after_epoch"] == 2
+    assert all(torch.equal(whole["state_dict"][k], resumed["state_dict"][k]) for k in whole["state_dict"])
+    assert not train.progress_path(tmp_path / "resumed.pt").exists()
 
 
 def test_baseline_fit_recovers_its_law():
