@@ -61,12 +61,12 @@ def features(capsules: np.ndarray) -> np.ndarray:
     offset = rel - t[..., None] * axis
     centre_dist = np.sqrt(np.einsum("...d,...d->...", offset, offset))
     surface = centre_dist - radius
-    nearest = np.argmin(surface, axis=-1)[..., None]  # (N, P, 1)
-    sdf = np.take_along_axis(surface, nearest, -1)[..., 0]
-    plate = nearest[:, _ON_PLATE]
-    direction = np.take_along_axis(offset[:, _ON_PLATE], plate[..., None], -2)[..., 0, :]
-    direction /= np.maximum(np.take_along_axis(centre_dist[:, _ON_PLATE], plate, -1), 1e-12)
-    local_radius = np.take_along_axis(np.broadcast_to(radius, surface.shape)[:, _ON_PLATE], plate, -1)[..., 0]
+    sdf = surface.min(axis=-1)
+    # The capsule nearest to each plate probe gives its direction and radius.
+    rows, probes = np.arange(len(flat))[:, None], _PLATE_PROBES[None, :]
+    nearest = np.argmin(surface[:, _PLATE_PROBES], axis=-1)  # (N, plate probes)
+    direction = offset[rows, probes, nearest] / np.maximum(centre_dist[rows, probes, nearest], 1e-12)[..., None]
+    local_radius = radius[rows, 0, nearest]
     # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
     # below it a probe may lie inside the limb, so a signed, log-like asinh.
     out = np.concatenate(
@@ -83,6 +83,7 @@ def features(capsules: np.ndarray) -> np.ndarray:
 
 _PROBES = probe_points().astype(np.float32)
 _ON_PLATE = _PROBES[:, 2] == 0.0
+_PLATE_PROBES = np.flatnonzero(_ON_PLATE)
 
 
 @lru_cache(maxsize=None)
@@ -139,11 +140,11 @@ class Surrogate:
         return y.astype(float).reshape(*inputs.shape[:-1], -1) * self.output_std + self.output_mean
 
     def _mlp_numpy(self, x: np.ndarray) -> np.ndarray:
-        (w0, b0), hidden, (wl, bl) = self._stacked
-        h = np.maximum(x @ w0.numpy() + b0.numpy(), 0.0).reshape(len(x), len(self.members), -1).transpose(1, 0, 2)
+        (w0, b0), hidden, (wl, bl) = self._stacked_numpy
+        h = np.maximum(x @ w0 + b0, 0.0).reshape(len(x), len(self.members), -1).transpose(1, 0, 2)
         for w, b in hidden:
-            h = np.maximum(np.matmul(h, w.numpy()) + b.numpy(), 0.0)
-        return (np.matmul(h, wl.numpy()) + bl.numpy()).mean(axis=0)
+            h = np.maximum(np.matmul(h, w) + b, 0.0)
+        return (np.matmul(h, wl) + bl).mean(axis=0)
 
     def _mlp_torch(self, x: np.ndarray) -> np.ndarray:
         import torch
@@ -185,6 +186,12 @@ class Surrogate:
             for i in range(1, len(self.members[0]))
         ]
         return first, stack[:-1], stack[-1]
+
+    @cached_property
+    def _stacked_numpy(self) -> tuple:
+        """`_stacked` as numpy arrays (sharing the memory)."""
+        (w0, b0), hidden, (wl, bl) = self._stacked
+        return (w0.numpy(), b0.numpy()), [(w.numpy(), b.numpy()) for w, b in hidden], (wl.numpy(), bl.numpy())
 
     def save(self, path) -> None:
         """Write the surrogate to an .npz file (atomically)."""

@@ -347,7 +347,9 @@ def validate_capsules(capsules: np.ndarray) -> np.ndarray:
         raise ValueError("capsules contain NaN or infinite values")
     if np.any(capsules[..., 6] <= 0):
         raise ValueError("capsule radii must be positive")
-    if capsules.shape[-2] and np.any(plate_clearance(capsules) <= 0):
+    # A capsule wholly below the plate's plane cannot touch it; only the others need the exact test.
+    near = np.maximum(capsules[..., 2], capsules[..., 5]) + capsules[..., 6] >= 0
+    if np.any(near) and np.any(plate_clearance(capsules[near]) <= 0):
         raise ValueError("a capsule cuts through the electrode face (z = 0 plane of the plate)")
     return capsules
 
