@@ -85,7 +85,7 @@ from capsim.follow import (
     SensorModel,
 )
 from capsim.powder import Powder
-from capsim.readout import N_CHANNELS
+from capsim.readout import N_CHANNELS, ReadoutConfig
 from capsim.sensor import Sensor
 
 __all__ = ["ESTIMATORS", "SCENARIOS", "TASKS", "Args", "ConfigurationError", "Scenario", "Sleeve", "evaluate", "main",
@@ -220,12 +220,14 @@ def run_trial(
     sensor: SensorModel,
     seed: int = 0,
     record: Path | None = None,
+    readout: ReadoutConfig | None = None,
 ) -> dict:
-    """Run one trial; returns its metrics (SI and the paper's cm) and its time series."""
+    """Run one trial; returns its metrics (SI and the paper's cm) and its time series. `readout`
+    replaces the default Teensy model (e.g. to study drift or noise)."""
     rng_seed = trial_seed(seed, scenario.name, participant, trial)
     motion = None if scenario.motion == "static" else human.Motion(scenario.motion, seed=rng_seed)
     scene = scenes.build_scene(participant, scenario.pose, motion=motion, start_height=scenario.start_height)
-    follower = Follower(scene, sensor, force_threshold=scenario.force_threshold, seed=rng_seed)
+    follower = Follower(scene, sensor, force_threshold=scenario.force_threshold, seed=rng_seed, readout=readout)
     policy = ContourPolicy(estimator, scenario.gains, scenario.desired)
     powder = Powder(scene) if scenario.task == "bathing" else None
     sleeve = Sleeve() if scenario.task == "dressing" else None

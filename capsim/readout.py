@@ -54,10 +54,14 @@ class ReadoutConfig:
     (pad, trace length); the default spreads the six pins over the 0.2-1 count range of quiet
     pins, an assumption rather than a measurement of one board. `noisy()` reaches 8.5 counts."""
 
-    drift_std_counts: float = 2.0
-    """Stationary standard deviation of each channel's baseline drift [counts]. Temperature and
-    humidity change the ~10 pF stray (pin, trace, board dielectric) and the module's reference by
-    a few tenths of a percent over a session: ~0.02-0.06 pF, i.e. 1-3 counts."""
+    drift_std_counts: float = 0.5
+    """Stationary standard deviation of each channel's baseline drift [counts]. Temperature
+    changes the ~10 pF stray (pin, trace, board dielectric) and the module's reference by about
+    0.1 % per degree; over the minutes of a run a room holds its temperature to about a degree:
+    ~0.01 pF, i.e. ~0.5 count of a ~500-count baseline. The limb adds only ~2 counts at the
+    dressing height of 5 cm (less to the differences between electrodes that carry p_y and the
+    angles), so the drift limits the closed loop (experiments/drift_ablation.py measures it).
+    Raise it to study robustness."""
 
     drift_time_constant_s: float = 300.0
     """Correlation time of the drift [s]: a board in air follows room and self-heating

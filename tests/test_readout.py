@@ -72,10 +72,10 @@ def test_drift_is_slow_at_the_default_time_constant():
     assert np.all(step < 0.05 * excursion)
 
 
-def test_default_drift_is_a_few_counts():
+def test_default_drift_is_about_half_a_count():
     config = only(drift_std_counts=ReadoutConfig().drift_std_counts)
     counts = np.stack([Teensy(config, seed=s).read(np.full(6, 10 * PF)) for s in range(300)])
-    assert 1.0 < counts.std() < 4.0
+    assert 0.3 < counts.std() < 0.9
 
 
 def test_emi_is_off_by_default():
