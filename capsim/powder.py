@@ -3,9 +3,9 @@
 The paper spreads powder along the path on the limb and counts a trial a success when the robot
 "removed all visible powder". Here the powder is a grid of particles on the limb's skin:
 
-- Where: on the segments the paper shows wiped (`SEGMENTS`: the lower leg, from the knee to where the leg traversal ends before the ankle, of
-  the leg; the forearm and upper arm, wrist -> shoulder, of the arm), every SPACING (1 cm) along
-  the axis, and
+- Where: on the segments the paper shows wiped (`SEGMENTS`: the lower leg, from the knee to
+  where the leg's traversal ends before the ankle; the forearm and upper arm, wrist ->
+  shoulder), every SPACING (1 cm) along the axis, and
   across the top of the limb every SPACING of arc length within BAND_HALF_WIDTH (2 cm) either
   side of its top line (the line of the surface under the upward normal of the axis, as in
   `capsim.scene.surface_pose`). That band is the visible powder: the upward-facing strip that a
@@ -29,7 +29,8 @@ import numpy as np
 from capsim import scene as scenes
 from capsim.meshing import closest_on_segments
 
-__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "CONFORM_DEPTH", "MIN_FORCE", "SEGMENTS", "SPACING", "WIPE_DISTANCE", "Powder"]
+__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "CONFORM_DEPTH", "MIN_FORCE", "SEGMENTS", "SPACING", "WIPE_DISTANCE",
+           "Powder"]
 
 SEGMENTS: dict[str, tuple[tuple[int, float, float], ...]] = {
     "leg": ((1, 0.0, scenes.TRAVERSALS["leg"][-1][2]),),
