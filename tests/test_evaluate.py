@@ -132,3 +132,16 @@ def test_no_powder_under_the_skin():
     shin = capsules[1]
     grid = round(np.linalg.norm(shin[3:6] - shin[:3]) * scenes.TRAVERSALS["leg"][-1][2] / SPACING) + 1
     assert len(powder) < grid * 5  # the first cm under the thigh's rounded end are left out
+
+
+@pytest.mark.parametrize("task, cover", [("dressing", "gown"), ("bathing", "wet_cloth")])
+def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
+    model = evaluate.PROJECT_ROOT / evaluate.DEFAULT_MODELS[cover]
+    checkpoint = torch.load(model, weights_only=True)
+    assert checkpoint["config"]["sensor"]["cover"] == cover and checkpoint["info"]["epochs"] == 100
+    scenario = evaluate.TASKS[task][0]
+    argv = [task, "--scenario", scenario, "--participants", "1", "--trials", "1", "--out", str(tmp_path)]
+    assert evaluate.main(argv) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["scenarios"][scenario]["trials"] == 1
+    assert scenario in capsys.readouterr().out
