@@ -32,7 +32,7 @@ from capsim import __version__, dataset as datasets, fileio
 from capsim.dataset import LABEL_NAMES, Dataset, Windows
 from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
-__all__ = ["TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser", "progress_path", "run",
+__all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser", "progress_path", "run",
            "split_by_trajectory", "train_step"]
 
 VALIDATION = "validation"
@@ -61,6 +61,12 @@ class TrainArgs:
     machine shared with other jobs more threads are far slower (experiments/bench_train.py)."""
     val_fraction: float = 0.1
     """Fraction of the trajectories held out for validation."""
+    augment_offset: float = 0.0
+    """Beyond the paper (0 = off): standard deviation (counts) of a random constant added to each
+    electrode over each training window, drawn afresh every batch, as a baseline drift would."""
+    augment_noise: float = 0.0
+    """Beyond the paper (0 = off): standard deviation (counts) of fresh white noise added to each
+    training reading every batch."""
     eval_data: tuple[Path, ...] = ()
     """More dataset folders to report errors on (other people, same procedure and sensor)."""
     report: Path | None = None
@@ -75,6 +81,9 @@ class TrainArgs:
             raise ValueError(f"--seed must be non-negative, got {self.seed}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ValueError(f"--lr must be positive, got {self.lr}")
+        for name in ("augment_offset", "augment_noise"):
+            if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"--{name.replace('_', '-')} must be a non-negative number, got {getattr(self, name)}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"--val-fraction must lie in (0, 1), got {self.val_fraction}")
         if self.device not in ("cpu", "cuda"):
@@ -100,6 +109,27 @@ def gather(stream: torch.Tensor, starts: torch.Tensor, window: int) -> torch.Ten
     """(B, window * C) flattened windows stream[s : s + window] (time-major) for each start s."""
     rows = starts[:, None] + torch.arange(window, device=stream.device)
     return stream[rows].reshape(len(starts), -1)
+
+
+class Augmentation:
+    """Random drift-like offsets and white noise (counts) added to standardised training windows
+    (B, window * channels, time-major); the identity when both are 0. Seeded by its own generator."""
+
+    def __init__(self, offset: float, noise: float, input_std: np.ndarray, window: int, seed: int,
+                 device: torch.device):
+        scale = torch.from_numpy(1.0 / np.asarray(input_std, dtype=np.float32)).to(device)
+        self.offset, self.noise = offset * scale, noise * scale
+        self.active = offset > 0 or noise > 0
+        self.window = window
+        self.generator = torch.Generator().manual_seed(seed + 1)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.active:
+            return x
+        b, c = len(x), len(self.offset)
+        offset = torch.randn((b, 1, c), generator=self.generator).to(x.device) * self.offset
+        noise = torch.randn((b, self.window, c), generator=self.generator).to(x.device) * self.noise
+        return x + (offset + noise).reshape(b, -1)
 
 
 def make_optimiser(network: torch.nn.Module, lr: float) -> torch.optim.Adam:
@@ -146,7 +176,7 @@ def _progress_key(data: Dataset, args: TrainArgs) -> dict:
     """What a saved training state must match to be resumed."""
     return {"data": str(Path(data.path).resolve()), "data_seed": data.meta["seed"], "windows": len(data.windows),
             "epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-            "val_fraction": args.val_fraction}
+            "val_fraction": args.val_fraction, "augment_offset": args.augment_offset, "augment_noise": args.augment_noise}
 
 
 def _load_progress(path: Path, key: dict) -> dict | None:
@@ -185,6 +215,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
     network = make_network(h, readings.shape[1]).to(device)
     optimiser = make_optimiser(network, args.lr)
     generator = torch.Generator().manual_seed(args.seed)
+    augment = Augmentation(args.augment_offset, args.augment_noise, norm.input_std, h, args.seed, device)
     steps = math.ceil(len(train) / args.batch_size)
     history: dict[str, list[float]] = {"train_loss": [], "val_loss": []}
     key, progress = _progress_key(data, args), progress_path(args.out)
@@ -194,6 +225,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
         network.load_state_dict(state["network"])
         optimiser.load_state_dict(state["optimiser"])
         generator.set_state(state["generator"])
+        augment.generator.set_state(state["augment_generator"])
         history = {name: list(values) for name, values in state["history"].items()}
         earlier_wall_time = state["wall_time_s"]
     done = len(history["train_loss"])
@@ -205,7 +237,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
             total = torch.zeros((), device=device)
             for i in range(0, len(order), args.batch_size):
                 idx = order[i:i + args.batch_size]
-                loss = train_step(network, optimiser, gather(stream, starts[idx], h), labels[idx])
+                loss = train_step(network, optimiser, augment(gather(stream, starts[idx], h)), labels[idx])
                 total += loss * len(idx)
                 bar.update()
                 if bar.n % 100 == 0:
@@ -215,7 +247,8 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
             history["val_loss"].append(_mean_loss(network, stream, starts[val_t], labels[val_t], h))
             bar.set_postfix(epoch=epoch, loss=f"{history['train_loss'][-1]:.4f}", val=f"{history['val_loss'][-1]:.4f}")
             state = {"key": key, "network": network.state_dict(), "optimiser": optimiser.state_dict(),
-                     "generator": generator.get_state(), "history": history,
+                     "generator": generator.get_state(), "augment_generator": augment.generator.get_state(),
+                     "history": history,
                      "wall_time_s": earlier_wall_time + time.perf_counter() - started}
             fileio.atomic_write_with(progress, lambda handle: torch.save(state, handle))
 
@@ -232,7 +265,8 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
         "resumed_after_epoch": done,
     }
     info = {"epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-            "val_fraction": args.val_fraction, "data_seed": data.meta["seed"], "capsim_version": __version__,
+            "val_fraction": args.val_fraction, "augment_offset": args.augment_offset,
+            "augment_noise": args.augment_noise, "data_seed": data.meta["seed"], "capsim_version": __version__,
             "train_windows": len(train), "final_val_loss": history["val_loss"][-1]}
     estimator = Estimator(network, norm, data.meta["sensor"], baseline, h, readings.shape[1], info=info)
     return estimator, record
@@ -360,7 +394,8 @@ def _run(args: TrainArgs) -> dict:
         "data": {"name": Path(args.data).name, "seed": data.meta["seed"], "sensor": data.meta["sensor"],
                  **data.summary()},
         "training": {**record, "epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-                     "val_fraction": args.val_fraction, "device": args.device, "threads": args.threads},
+                     "val_fraction": args.val_fraction, "augment_offset": args.augment_offset,
+                     "augment_noise": args.augment_noise, "device": args.device, "threads": args.threads},
         "baseline": asdict(estimator.baseline),
         "evaluations": evaluations,
     }
@@ -390,7 +425,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(TrainArgs, name), help=docs[name])
     parser.add_argument("--lr", type=float, default=TrainArgs.lr, help=docs["lr"])
     parser.add_argument("--device", choices=("cpu", "cuda"), default=TrainArgs.device, help=docs["device"])
-    parser.add_argument("--val-fraction", type=float, default=TrainArgs.val_fraction, help=docs["val_fraction"])
+    for name in ("val_fraction", "augment_offset", "augment_noise"):
+        parser.add_argument(f"--{name.replace('_', '-')}", type=float, default=getattr(TrainArgs, name), help=docs[name])
     parser.add_argument("--eval-data", type=Path, nargs="+", default=absent, help=docs["eval_data"])
     parser.add_argument("--report", type=Path, default=absent, help=docs["report"])
     return parser.parse_args(argv)

@@ -135,6 +135,25 @@ def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
     assert not train.progress_path(tmp_path / "resumed.pt").exists()
 
 
+def test_augmentation_is_seeded_and_off_by_default(tmp_path):
+    data = write_synthetic(tmp_path / "data", iterations=8)
+
+    def weights(name: str, **augment) -> dict:
+        run(TrainArgs(data=data, out=tmp_path / name, epochs=2, **augment))
+        return torch.load(tmp_path / name, weights_only=True)["state_dict"]
+
+    plain, a, b = weights("plain.pt"), weights("a.pt", augment_offset=0.5, augment_noise=1.0), \
+        weights("b.pt", augment_offset=0.5, augment_noise=1.0)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], plain[k]) for k in a)
+    x = torch.zeros((3, 50 * 6))
+    assert torch.equal(train.Augmentation(0.0, 0.0, np.ones(6), 50, 0, torch.device("cpu"))(x), x)
+    shifted = train.Augmentation(2.0, 0.0, np.full(6, 4.0), 50, 0, torch.device("cpu"))(x).reshape(3, 50, 6)
+    assert torch.all(shifted == shifted[:, :1]) and shifted.std() > 0  # one offset per window and channel
+    with pytest.raises(ValueError, match="augment-noise"):
+        TrainArgs(data=data, out=tmp_path / "x.pt", augment_noise=-1.0)
+
+
 def test_baseline_fit_recovers_its_law():
     x = np.linspace(-1.0, 60.0, 400)
     d = 0.8 / (x + 6.0)
