@@ -3,7 +3,10 @@
 Adam (lr 0.001, betas 0.9 and 0.999), batch 128, 100 epochs, MSE on standardised labels
 (`capsim.estimator`). The validation split holds out whole trajectories (a location's iteration),
 not windows. Windows are gathered per batch from the standardised 100 Hz streams, never
-materialised all at once. The height baseline is fitted on the same training windows.
+materialised all at once. The height baseline is fitted on the same training windows. The state
+is saved after every epoch; the same command resumes an interrupted run. --augment-offset and
+--augment-noise (off by default, beyond the paper) add drift-like offsets and noise to the
+training windows.
 
 Writes the checkpoint and, beside it (or into --report DIR), `<stem>_report.json`,
 `<stem>_report.md` and `<stem>_loss.png`: MAE and RMSE per output (cm, degrees) of the estimator,
@@ -32,8 +35,8 @@ from capsim import __version__, dataset as datasets, fileio
 from capsim.dataset import LABEL_NAMES, Dataset, Windows
 from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
-__all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser", "progress_path", "run",
-           "split_by_trajectory", "train_step"]
+__all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser",
+           "progress_path", "run", "split_by_trajectory", "train_step"]
 
 VALIDATION = "validation"
 
