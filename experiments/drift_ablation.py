@@ -58,7 +58,7 @@ def main() -> None:
             "stops": {s: sum(m["stop"] == s for m in trials) for s in sorted({m["stop"] for m in trials})},
             **{k: float(np.mean([m[k] for m in trials])) for k in KEYS},
         })
-    report = {"model": str(args.model), "scenario": SCENARIO, "participants": list(PARTICIPANTS),
+    report = {"model": args.model.name, "scenario": SCENARIO, "participants": list(PARTICIPANTS),
               "trials_per_participant": args.trials, "default_drift_std_counts": ReadoutConfig().drift_std_counts,
               "rows": rows}
     lines = [f"# Readout drift and closed-loop dressing ({SCENARIO}, model `{args.model.name}`)", "",
