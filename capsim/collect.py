@@ -65,7 +65,6 @@ configuration) prints one line on stderr and exits with status 2.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
@@ -83,6 +82,7 @@ import numpy as np
 from tqdm import tqdm
 
 from capsim import dataset, fastpath, fileio, human, limb_poses, scene as scenes, sensor as sensors
+from capsim.cli import Parser
 from capsim.control import Controller, pose_error, solve_ik
 from capsim.readout import ReadoutConfig, Teensy
 from capsim.sensor import Sensor, plate_clearance
@@ -613,14 +613,9 @@ def _run_pool(jobs: list[dict], workers: int, bar: tqdm) -> None:
         executor.shutdown(wait=True, cancel_futures=True)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status."""
-    parser = _Parser(
+    parser = Parser(
         prog="python -m capsim.collect",
         description="Algorithm 1 in simulation: at each limb location, move the sensor through targets drawn "
         "in S (p_y -10..10 cm, p_z 0..15 cm, theta_y and theta_z -pi/8..pi/8) at 3-10 cm/s and pi/20-pi/8 "

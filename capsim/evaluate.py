@@ -52,7 +52,6 @@ import os
 if __name__ == "__main__":  # before numpy loads: BLAS threads only slow down a trial's small matrices
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse
 import math
 import sys
 import time
@@ -67,6 +66,7 @@ import numpy as np
 from tqdm import tqdm
 
 from capsim import fileio, human, scene as scenes
+from capsim.cli import Parser
 from capsim.estimator import load_estimator
 from capsim.follow import (
     BATHING_TARGET,
@@ -674,14 +674,9 @@ def draw_figures(trials: list[dict], out: Path) -> None:
 # The command --------------------------------------------------------------------------------
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status."""
-    parser = _Parser(
+    parser = Parser(
         prog="python -m capsim.evaluate",
         description="Algorithm 2 closed loop: the paper's dressing or bathing trials, the table beside the "
         "paper's numbers in OUT/results.md. The default, the paper's 4 participants x 2 trials per scenario, "
