@@ -12,18 +12,15 @@ per height band, beside the error of predicting the training mean.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
 
 from capsim import dataset, fileio
-from capsim.dataset import LABEL_NAMES
 from capsim.estimator import load_estimator
-from capsim.train import VALIDATION, split_by_trajectory
+from capsim.train import VALIDATION, errors, split_by_trajectory
 
 BANDS_CM = ((0, 2), (2, 5), (5, 8), (8, 15.01))
-SCALE = {"p_y": ("cm", 100.0), "p_z": ("cm", 100.0), "theta_y": ("deg", 180 / math.pi), "theta_z": ("deg", 180 / math.pi)}
 
 
 def band_errors(predicted: np.ndarray, labels: np.ndarray, mean: np.ndarray) -> list[dict]:
@@ -32,10 +29,9 @@ def band_errors(predicted: np.ndarray, labels: np.ndarray, mean: np.ndarray) -> 
     for low, high in BANDS_CM:
         inside = (labels[:, 1] >= low / 100) & (labels[:, 1] < high / 100)
         row = {"band_cm": [low, min(high, 15)], "windows": int(inside.sum())}
-        for j, name in enumerate(LABEL_NAMES):
-            unit, scale = SCALE[name]
-            row[f"{name}_{unit}"] = float(np.abs(predicted[inside, j] - labels[inside, j]).mean() * scale)
-            row[f"{name}_{unit}_mean"] = float(np.abs(mean[j] - labels[inside, j]).mean() * scale)
+        row.update(errors(predicted[inside], labels[inside])["mae"])
+        mean_mae = errors(np.broadcast_to(mean, labels[inside].shape), labels[inside])["mae"]
+        row.update({f"{key}_mean": value for key, value in mean_mae.items()})
         rows.append(row)
     return rows
 
@@ -60,7 +56,8 @@ def main() -> None:
         labels = ds.labels if indices is None else ds.labels[indices]
         predicted = np.concatenate([estimator.predict(windows[i:i + 8192]) for i in range(0, len(windows), 8192)])
         report["sets"][name] = band_errors(predicted, labels, mean)
-    keys = [f"{n}_{SCALE[n][0]}" for n in LABEL_NAMES]
+    first = report["sets"][VALIDATION][0]
+    keys = [k for k in first if k not in ("band_cm", "windows") and not k.endswith("_mean")]
     lines = [f"# Estimator errors by height: `{args.model.name}`", "",
              "MAE of the estimator (the training mean's in brackets) per band of the true p_z.", "",
              "| data | p_z cm | windows | " + " | ".join(f"MAE {k.replace('_cm', ' cm').replace('_deg', ' deg')}"
