@@ -58,7 +58,7 @@ from capsim.follow import WINDOW, Follower, SensorModel
 from capsim.powder import Powder
 from capsim.sensor import Sensor
 
-__all__ = ["ACTION_LIMIT", "FORCE_STOP_PENALTY", "ContourEnv"]
+__all__ = ["ACTION_LIMIT", "FORCE_STOP_PENALTY", "ContourEnv", "run_episode"]
 
 ACTION_LIMIT = np.array([0.03, 0.03, 0.2, 0.2], dtype=np.float32)
 """Bounds of the action (m, m, rad, rad) per control period."""
@@ -140,6 +140,17 @@ class ContourEnv(gym.Env):
         if self._powder is not None:
             info["powder_remaining"] = self._powder.remaining
         return info
+
+
+def run_episode(env: gym.Env, policy, seed: int) -> tuple[int, float, dict]:
+    """Reset `env` with `seed` and step it with `policy(observation, info) -> action` until the
+    episode ends; returns (steps, total reward, last info)."""
+    observation, info = env.reset(seed=seed)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        observation, reward, terminated, truncated, info = env.step(policy(observation, info))
+        total, steps, done = total + reward, steps + 1, terminated or truncated
+    return steps, total, info
 
 
 gym.register(id="capsim/Dressing-v0", entry_point=ContourEnv, kwargs={"task": "dressing"})

@@ -17,7 +17,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import capsim.envs  # noqa: F401  (registers the environments)
+from capsim.envs import run_episode  # importing registers the environments
 from capsim.estimator import load_estimator
 from capsim.evaluate import SCENARIOS
 from capsim.follow import ContourPolicy, GroundTruth, Model
@@ -39,13 +39,12 @@ def main() -> None:
     else:
         estimator = GroundTruth()
     policy = ContourPolicy(estimator, SCENARIOS[scenario.name].gains, scenario.desired)
-    observation, info = env.reset(seed=args.seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
+
+    def act(observation: np.ndarray, info: dict) -> np.ndarray:
         action, _ = policy(observation, info["label"])
-        action = np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
-        observation, reward, terminated, truncated, info = env.step(action)
-        total, steps, done = total + reward, steps + 1, terminated or truncated
+        return np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
+
+    steps, total, info = run_episode(env, act, args.seed)
     print(f"{args.env} ({scenario.name}, {estimator.name}): {steps} steps ({steps / 10:.1f} s), return {total:.3f}, "
           f"stopped by {info['stop']}, progress {100 * info['progress']:.1f} cm")
 

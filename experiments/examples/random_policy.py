@@ -13,7 +13,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-import capsim.envs  # noqa: F401  (registers the environments)
+from capsim.envs import run_episode  # importing registers the environments
 
 
 def main() -> None:
@@ -24,12 +24,11 @@ def main() -> None:
     args = parser.parse_args()
     env = gym.make(args.env)
     rng = np.random.default_rng(args.seed)
-    observation, info = env.reset(seed=args.seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
-        action = (args.scale * rng.uniform(env.action_space.low, env.action_space.high)).astype(np.float32)
-        observation, reward, terminated, truncated, info = env.step(action)
-        total, steps, done = total + reward, steps + 1, terminated or truncated
+
+    def act(observation: np.ndarray, info: dict) -> np.ndarray:
+        return (args.scale * rng.uniform(env.action_space.low, env.action_space.high)).astype(np.float32)
+
+    steps, total, info = run_episode(env, act, args.seed)
     print(f"{args.env}: {steps} steps ({steps / 10:.1f} s), return {total:.3f}, stopped by {info['stop']}, "
           f"progress {100 * info['progress']:.1f} cm")
 
