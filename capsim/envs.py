@@ -3,8 +3,9 @@
 ======================= =====================================================================
 capsim/Dressing-v0      the gown sleeve over the arm (pose dressing), hand -> shoulder,
                         y_desired = (0, 5 cm, 0, 0), 10 N force stop
-capsim/Bathing-v0       the wet washcloth over the leg (pose bathing_leg), thigh -> ankle,
-                        y_desired = (0, 1 cm, 0, 0), 20 N force stop
+capsim/Bathing-v0       the wet washcloth over the leg (pose bathing_leg), thigh -> towards
+                        the ankle (`capsim.scene.TRAVERSALS`), y_desired = (0, 1 cm, 0, 0),
+                        20 N force stop
 ======================= =====================================================================
 
 Both wrap `capsim.follow.Follower`: each step is one 10 Hz control period in which the end
