@@ -32,6 +32,7 @@ import torch
 from tqdm import tqdm
 
 from capsim import __version__, dataset as datasets, fileio
+from capsim.cli import Parser
 from capsim.dataset import LABEL_NAMES, Dataset, Windows
 from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
@@ -417,9 +418,9 @@ def _field_docs(cls: type) -> dict[str, str]:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line flags (argparse exits with status 2 on unknown or malformed ones)."""
+    """Command-line flags (exits with status 2 and one error line on unknown or malformed ones)."""
     docs = _field_docs(TrainArgs)
-    parser = argparse.ArgumentParser(prog="python -m capsim.train", description=__doc__.splitlines()[0],
+    parser = Parser(prog="python -m capsim.train", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     absent = argparse.SUPPRESS  # required, or defaulted by TrainArgs: no "(default: ...)" in the help
     parser.add_argument("--data", type=Path, required=True, default=absent, help=docs["data"])

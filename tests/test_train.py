@@ -197,8 +197,9 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys):
     assert main(["--data", str(data), "--out", out]) == 2
     assert "corrupt dataset file" in one_error_line(capsys)
     with pytest.raises(SystemExit) as exit_info:
-        main(["--data", str(data)])  # --out missing: argparse
+        main(["--data", str(data)])  # --out missing: the parser's own error
     assert exit_info.value.code == 2
+    assert "--out" in capsys.readouterr().err.strip()
     assert not (tmp_path / "m.pt").exists()
 
 
