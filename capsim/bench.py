@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from capsim import electrostatics, fileio, limb_poses, meshing
+from capsim.cli import Parser
 from capsim.sensor import Resolution, Sensor
 
 PF = 1e12
@@ -78,9 +79,9 @@ def exact_values() -> list[dict]:
 
 
 def convergence(quick: bool) -> list[dict]:
-    """Limb-induced increase per electrode at coarser, reference and finer resolutions."""
+    """Limb-induced increase per electrode at coarser, reference (1.0) and finer resolutions."""
     rows = []
-    factors = (0.7, 1.0) if quick else (0.7, 1.0, 1.4)
+    factors = (0.7, 1.0) if quick else (0.7, 1.0, 1.4, 2.0)
     for gap in (0.01, 0.03):
         radius = 0.04
         limb = np.array([[-0.25, 0.01, -gap - radius, 0.25, 0.01, -gap - radius, radius]])
@@ -203,7 +204,7 @@ def capacitance(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m capsim.bench", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m capsim.bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capacitance", help="reference and fast-path accuracy and speed")
     cap.add_argument("--quick", action="store_true", help="skip the finest convergence level")

@@ -7,9 +7,11 @@ distance, direction and radius at fixed probe points around the plate and maps i
 ensemble of small multilayer perceptrons, fitted to reference solves
 (`python -m capsim.fastpath_fit`), to the Maxwell-matrix change; the measurement circuit
 (grounded or floating neighbours, pin strays, body-to-earth coupling) is then solved exactly,
-batched. The wet cloth is a distributed RC sheet that does not lump into one node, so its
-surrogate predicts the readings of the default circuit directly. Weights ship in
-capsim/data/ and load with `allow_pickle=False`.
+batched. The wet cloth is a distributed RC sheet; its nodes carry no external current, so
+they are eliminated exactly at the touch-sense frequency (`capsim.sensor.Network.reduced`)
+and its surrogate predicts the complex change of that reduced network instead, leaving the
+strays and the body's coupling free there too. Weights ship in capsim/data/ and load with
+`allow_pickle=False`.
 """
 
 from __future__ import annotations
@@ -91,17 +93,25 @@ def _upper(k: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(k)
 
 
-def encode(maxwell_change: np.ndarray) -> np.ndarray:
-    """Upper triangle of a (..., K, K) Maxwell change, asinh-scaled: the surrogate's targets."""
-    iu = _upper(maxwell_change.shape[-1])
-    return np.arcsinh(maxwell_change[..., iu[0], iu[1]] / ASINH_SCALE)
+def encode(change: np.ndarray) -> np.ndarray:
+    """Upper triangle of a (..., K, K) network change, asinh-scaled: the surrogate's targets.
+
+    A complex change (the wet cloth's) gives its real parts, then its imaginary parts.
+    """
+    iu = _upper(change.shape[-1])
+    upper = change[..., iu[0], iu[1]]
+    if np.iscomplexobj(change):
+        upper = np.concatenate([upper.real, upper.imag], axis=-1)
+    return np.arcsinh(upper / ASINH_SCALE)
 
 
 def decode(targets: np.ndarray, k: int) -> np.ndarray:
-    """Inverse of `encode`: symmetric (..., K, K) farads."""
+    """Inverse of `encode`: symmetric (..., K, K) farads, complex when the targets hold two parts."""
     iu = _upper(k)
-    out = np.zeros((*targets.shape[:-1], k, k))
     values = np.sinh(targets) * ASINH_SCALE
+    if targets.shape[-1] == 2 * len(iu[0]):
+        values = values[..., : len(iu[0])] + 1j * values[..., len(iu[0]):]
+    out = np.zeros((*targets.shape[:-1], k, k), dtype=values.dtype)
     out[..., iu[0], iu[1]] = values
     out[..., iu[1], iu[0]] = values
     return out
@@ -109,15 +119,12 @@ def decode(targets: np.ndarray, k: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Surrogate:
-    """An ensemble of fitted MLPs, its standardisation, and the free-space values it adds to.
+    """An ensemble of fitted MLPs, its standardisation, and the free-space network it adds to.
 
-    `target` says what it predicts, as asinh(change / ASINH_SCALE):
-    - "maxwell": the upper triangle of the Maxwell matrix change (electrodes + limb); the
-      circuit is solved afterwards, so strays and body coupling stay free parameters.
-      `free_space` is the electrodes' free-space Maxwell matrix (6, 6).
-    - "readings": the grounded and floating readings' change (12,) for the circuit it was
-      fitted with (the wet cloth, whose distributed RC sheet does not lump into one node).
-      `free_space` holds the free-space readings (2, 6), grounded then floating.
+    It predicts the upper triangle of the change of the network seen from the electrodes and
+    the limb (`capsim.sensor.Network.reduced`: the Maxwell matrix, complex for the wet cloth),
+    as asinh(change / ASINH_SCALE); the circuit is solved afterwards, so strays and the body's
+    coupling stay free parameters. `free_space` is the electrodes' free-space network (6, 6).
     The members' predictions are averaged in the encoded space.
     """
 
@@ -128,7 +135,6 @@ class Surrogate:
     members: tuple[tuple[tuple[np.ndarray, np.ndarray], ...], ...]
     """Per member, per layer: (weight (in, out), bias (out,))."""
     free_space: np.ndarray
-    target: str = "maxwell"
 
     def predict(self, capsules: np.ndarray) -> np.ndarray:
         """The encoded targets (..., T) for limbs (..., M, 7)."""
@@ -158,17 +164,11 @@ class Surrogate:
             return torch.baddbmm(last[1], h, last[0]).mean(dim=0).numpy()
 
     def maxwell(self, capsules: np.ndarray) -> np.ndarray:
-        """Maxwell matrix (..., 7, 7) with the limb (last node) present ("maxwell" target)."""
+        """The network (..., 7, 7) with the limb (last node) present; complex for the wet cloth."""
         k = len(self.free_space) + 1
         matrix = decode(self.predict(capsules), k)
         matrix[..., :-1, :-1] += self.free_space
         return matrix
-
-    def readings(self, capsules: np.ndarray, mode: str) -> np.ndarray:
-        """Readings (..., 6), farads, in a measurement mode ("readings" target)."""
-        row = ("grounded", "floating").index(mode)
-        change = np.sinh(self.predict(capsules)[..., 6 * row:6 * row + 6]) * ASINH_SCALE
-        return self.free_space[row] + change
 
     @cached_property
     def _stacked(self) -> tuple:
@@ -200,7 +200,7 @@ class Surrogate:
         arrays = {
             "input_mean": self.input_mean, "input_std": self.input_std,
             "output_mean": self.output_mean, "output_std": self.output_std,
-            "free_space": self.free_space, "target": np.array(self.target),
+            "free_space": self.free_space,
             "shape": np.array([len(self.members), len(self.members[0])]),
         }
         for m, layers in enumerate(self.members):
@@ -217,7 +217,7 @@ class Surrogate:
                 tuple((data[f"w{m}_{i}"], data[f"b{m}_{i}"]) for i in range(n_layers)) for m in range(n_members)
             )
             return cls(data["input_mean"], data["input_std"], data["output_mean"], data["output_std"],
-                       members, data["free_space"], str(data["target"]))
+                       members, data["free_space"])
 
 
 def geometry_name(cover: str) -> str:
@@ -260,31 +260,29 @@ def capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
 def _capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
     from capsim.sensor import measure
 
+    _check_fitted_cloth(sensor)
     surrogate = shipped_surrogate(geometry_name(sensor.cover))
     batch = capsules.shape[:-2]
-    if surrogate.target == "readings":
-        _check_fitted_circuit(sensor)
-        if capsules.shape[-2] == 0:
-            return np.broadcast_to(surrogate.free_space[("grounded", "floating").index(mode)], (*batch, 6)).copy()
-        return surrogate.readings(capsules, mode)
     if capsules.shape[-2] == 0:
         free = np.broadcast_to(surrogate.free_space, (*batch, *surrogate.free_space.shape))
-        return measure(sensor, free, None, False, mode)
-    return measure(sensor, surrogate.maxwell(sensor.effective_capsules(capsules)), None, True, mode)
+        return measure(sensor, free, False, mode)
+    return measure(sensor, surrogate.maxwell(sensor.effective_capsules(capsules)), True, mode)
 
 
-def _check_fitted_circuit(sensor) -> None:
-    """A readings surrogate holds for the circuit it was fitted with, and no other."""
-    from dataclasses import fields
+CLOTH_FIELDS = ("cloth_thickness", "cloth_sheet_resistance", "cloth_contact_conductance", "frequency")
+"""The wet cloth's surrogate holds for the cloth and the frequency it was fitted with."""
 
+
+def _check_fitted_cloth(sensor) -> None:
+    """Refuse a wet cloth other than the one the surrogate was fitted to."""
     from capsim.sensor import Sensor
 
-    fitted = Sensor(cover=sensor.cover)
-    changed = [f.name for f in fields(Sensor) if f.name != "resolution" and getattr(sensor, f.name) != getattr(fitted, f.name)]
+    if sensor.cover != "wet_cloth":
+        return
+    fitted = Sensor(cover="wet_cloth")
+    changed = [name for name in CLOTH_FIELDS if getattr(sensor, name) != getattr(fitted, name)]
     if changed:
         raise ValueError(
-            f"the fast path for cover {sensor.cover!r} was fitted with the default circuit; "
-            f"{', '.join(changed)} differ: use method='reference'"
+            f"the wet-cloth fast path was fitted with the default cloth; {', '.join(changed)} differ: "
+            "use method='reference'"
         )
-
-

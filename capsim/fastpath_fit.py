@@ -3,20 +3,20 @@
 1. Solve random limb poses (capsim.limb_poses) with the reference boundary-element solver,
    in chunks written atomically to a folder (an interrupted run resumes; the same seed gives
    the same poses whatever the number of workers).
-2. Fit an ensemble of MLPs (torch) on the Maxwell-matrix changes (bare electrodes; the gown
-   uses it too), with the layout's two mirror symmetries as augmentation, or on the readings'
-   changes (wet cloth), and write capsim/data/fastpath_<geometry>.npz.
+2. Fit an ensemble of MLPs (torch) on the changes of the network seen from the electrodes
+   and the limb (the Maxwell matrix for bare electrodes, which the gown uses too; the wet
+   cloth's complex admittance with the cloth nodes eliminated), with the layout's two mirror
+   symmetries as augmentation, and write capsim/data/fastpath_<geometry>.npz.
 
 Regenerates the shipped fast path: `python -m capsim.fastpath_fit --geometry bare --samples 3200`
-(5 members) and `python -m capsim.fastpath_fit --geometry cloth --samples 800 --members 2`;
-the reference solves take about 1 and 0.5 hours of two cores, each member's fit a few
-minutes. The validation sets in experiments/data/ come from
-`--validation --seed 1 --samples 504`.
+(5 members) and `python -m capsim.fastpath_fit --geometry cloth --samples 1544 --members 6 --epochs 500`;
+the reference solves take about 45 and 50 minutes of two cores (0.8 s and 3 s of one core
+per pose), each member's fit about 5 minutes of one core, the members side by side on the
+workers. The validation sets in experiments/data/ come from `--validation --seed 1 --samples 504`.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from capsim import fastpath, fileio, limb_poses
+from capsim.cli import Parser
 from capsim.sensor import N_ELECTRODES, Sensor
 
 MAX_CAPSULES = 2
@@ -41,29 +42,12 @@ def geometry_sensor(geometry: str) -> Sensor:
     return Sensor(cover="wet_cloth" if geometry == "cloth" else "none")
 
 
-def lumped_maxwell(maxwell: np.ndarray, cloth: bool, has_limb: bool) -> np.ndarray:
-    """Sum the cloth panels of a reference Maxwell matrix into one node."""
-    k = len(maxwell)
-    if not cloth:
-        return maxwell
-    last = k - 1 if has_limb else k
-    groups = [[i] for i in range(N_ELECTRODES)] + [list(range(N_ELECTRODES, last))]
-    if has_limb:
-        groups.append([k - 1])
-    index = np.zeros(k, dtype=int)
-    for g, members in enumerate(groups):
-        index[members] = g
-    lumped = np.zeros((len(groups), len(groups)))
-    np.add.at(lumped, (index[:, None], index[None, :]), maxwell)
-    return lumped
-
-
 def solve_pose(geometry: str, capsules: np.ndarray) -> dict[str, np.ndarray]:
-    """Reference results of one pose: lumped Maxwell matrix and the readings in both modes."""
-    sensor = geometry_sensor(geometry)
-    network = sensor.reference_network(capsules)
+    """Reference results of one pose: the network seen from the electrodes and the limb
+    (`Network.reduced`: the Maxwell matrix, complex with the wet cloth) and both modes' readings."""
+    network = geometry_sensor(geometry).reference_network(capsules)
     return {
-        "maxwell": lumped_maxwell(network.maxwell, geometry == "cloth", len(capsules) > 0),
+        "maxwell": network.reduced(),
         "grounded": network.readings("grounded"),
         "floating": network.readings("floating"),
     }
@@ -124,13 +108,12 @@ class PoseSet:
 
     capsules: list[np.ndarray]
     maxwell: np.ndarray
+    """Per pose the network seen from the electrodes and the limb (`Network.reduced`)."""
     grounded: np.ndarray
     floating: np.ndarray
     kind: np.ndarray
     free_space: np.ndarray
-    """Free-space Maxwell matrix of the electrodes (and lumped cloth)."""
-    free_readings: dict[str, np.ndarray]
-    """Free-space readings per measurement mode."""
+    """The electrodes' network in free space."""
 
 
 def load_poses(folder: Path) -> PoseSet:
@@ -147,9 +130,9 @@ def load_poses(folder: Path) -> PoseSet:
             floating.append(d["floating"])
             kind.append(d["kind"])
     with np.load(Path(folder) / "free_space.npz", allow_pickle=False) as d:
-        free, free_readings = d["maxwell"], {m: d[m] for m in ("grounded", "floating")}
+        free = d["maxwell"]
     return PoseSet(capsules, np.concatenate(maxwell), np.concatenate(grounded), np.concatenate(floating),
-                   np.concatenate(kind), free, free_readings)
+                   np.concatenate(kind), free)
 
 
 def mirror(capsules: np.ndarray, maxwell: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
@@ -162,19 +145,9 @@ def mirror(capsules: np.ndarray, maxwell: np.ndarray, axis: int) -> tuple[np.nda
     return flipped, maxwell[..., perm, :][..., :, perm]
 
 
-def training_arrays(poses: PoseSet, target: str = "maxwell") -> tuple[np.ndarray, np.ndarray]:
-    """Features and encoded targets of a pose set.
-
-    Maxwell targets are augmented by both mirror symmetries of the layout; readings targets
-    are not (the pins' strays differ, so the readings are not mirror symmetric).
-    """
+def training_arrays(poses: PoseSet) -> tuple[np.ndarray, np.ndarray]:
+    """Features and encoded targets of a pose set, augmented by both mirror symmetries of the layout."""
     x, y = [], []
-    if target == "readings":
-        free = np.concatenate([poses.free_readings["grounded"], poses.free_readings["floating"]])
-        for capsules, g, f in zip(poses.capsules, poses.grounded, poses.floating):
-            x.append(fastpath.features(capsules))
-            y.append(np.arcsinh((np.concatenate([g, f]) - free) / fastpath.ASINH_SCALE))
-        return np.array(x), np.array(y)
     k = poses.maxwell.shape[-1]
     for capsules, maxwell in zip(poses.capsules, poses.maxwell):
         change = maxwell.copy()
@@ -204,18 +177,23 @@ def output_weights(k: int) -> np.ndarray:
 
 
 def fit(poses: PoseSet, epochs: int, seed: int, members: int = 2, hidden: int = 256, layers: int = 3,
-        target: str = "maxwell") -> fastpath.Surrogate:
-    """Fit an ensemble of MLPs, member m from seed 1000 * seed + m (see `fit_member`)."""
-    x, y = training_arrays(poses, target)
+        workers: int = 1) -> fastpath.Surrogate:
+    """Fit an ensemble of MLPs, member m from seed 1000 * seed + m (see `fit_member`), the members
+    on `workers` processes side by side (the same result for any number)."""
+    x, y = training_arrays(poses)
     x_mean, x_std = x.mean(0), x.std(0) + 1e-6
     y_mean, y_std = y.mean(0), y.std(0) + 1e-6
-    weight = output_weights(poses.maxwell.shape[-1]) if target == "maxwell" else np.ones(y.shape[1])
-    fitted = tuple(
-        fit_member((x - x_mean) / x_std, (y - y_mean) / y_std, weight, epochs, 1000 * seed + m, hidden, layers)
-        for m in range(members)
-    )
-    free = poses.free_space if target == "maxwell" else np.stack([poses.free_readings[m] for m in ("grounded", "floating")])
-    return fastpath.Surrogate(x_mean, x_std, y_mean, y_std, fitted, free, target)
+    weight = output_weights(poses.maxwell.shape[-1])
+    if np.iscomplexobj(poses.maxwell):
+        weight = np.tile(weight, 2)  # the real and the imaginary parts alike
+    jobs = [((x - x_mean) / x_std, (y - y_mean) / y_std, weight, epochs, 1000 * seed + m, hidden, layers)
+            for m in range(members)]
+    if workers <= 1 or members == 1:
+        fitted = tuple(fit_member(*job) for job in jobs)
+    else:
+        with ProcessPoolExecutor(min(workers, members)) as pool:
+            fitted = tuple(pool.map(fit_member, *zip(*jobs)))
+    return fastpath.Surrogate(x_mean, x_std, y_mean, y_std, fitted, poses.free_space)
 
 
 def fit_member(
@@ -256,7 +234,7 @@ def fit_member(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m capsim.fastpath_fit", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m capsim.fastpath_fit", description=__doc__.splitlines()[0])
     parser.add_argument("--geometry", choices=("bare", "cloth"), default="bare")
     parser.add_argument("--samples", type=int, default=3200, help="random poses to solve")
     parser.add_argument("--members", type=int, default=5, help="networks in the ensemble")
@@ -279,9 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     generate(data, args.geometry, args.samples, args.seed, ranges, args.workers)
     if args.solve_only or args.validation:
         return 0
-    # The wet cloth's distributed RC sheet does not lump into one node: fit its readings.
-    target = "readings" if args.geometry == "cloth" else "maxwell"
-    surrogate = fit(load_poses(data), args.epochs, args.seed, members=args.members, target=target)
+    surrogate = fit(load_poses(data), args.epochs, args.seed, members=args.members, workers=args.workers)
     out = args.out or Path(__file__).parent / "data" / f"fastpath_{args.geometry}.npz"
     surrogate.save(out)
     print(f"wrote {out} ({time.time() - start:.0f} s)")

@@ -3,8 +3,12 @@
 Sheets are graded towards their rims, where the charge density of a thin conductor grows as
 1/sqrt(distance to the edge). Capsules are refined where a caller-supplied size field asks
 for small panels (near the sensor) and kept coarse elsewhere; refinement splits triangles
-into four and projects the new vertices onto the exact capsule surface. Piecewise-constant
-collocation does not need conforming meshes, so hanging vertices are harmless.
+into four and projects the new vertices onto the exact capsule surface. A flat panel
+inscribed in the curved surface lies inside it by the chord sag (about h^2 / 8R for edge h),
+which makes the limb look farther away and converges slowly; each capsule panel is therefore
+shifted along its normal until its mean distance to the surface is zero. Piecewise-constant
+collocation does not need conforming meshes, so hanging vertices and the resulting small
+gaps between panels are harmless.
 """
 
 from __future__ import annotations
@@ -24,7 +28,11 @@ def graded_nodes(n: int) -> np.ndarray:
 
 
 def rectangle_sheet(center: np.ndarray, size_x: float, size_y: float, n_x: int, n_y: int) -> trimesh.Trimesh:
-    """Open rectangular sheet in the plane z = center[2], graded towards its edges, normal +z."""
+    """Open rectangular sheet in the plane z = center[2], graded towards its edges, normal +z.
+
+    Each quad is split along the diagonal that points away from the centre, so the mesh is
+    mirror symmetric about both centre lines when n_x and n_y are even.
+    """
     xs = center[0] + size_x * (graded_nodes(n_x) - 0.5)
     ys = center[1] + size_y * (graded_nodes(n_y) - 0.5)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
@@ -32,7 +40,12 @@ def rectangle_sheet(center: np.ndarray, size_x: float, size_y: float, n_x: int, 
     index = np.arange(gx.size).reshape(gx.shape)
     a, b = index[:-1, :-1].ravel(), index[1:, :-1].ravel()
     c, d = index[1:, 1:].ravel(), index[:-1, 1:].ravel()
-    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    cell_x, cell_y = np.meshgrid(np.arange(n_x) - (n_x - 1) / 2, np.arange(n_y) - (n_y - 1) / 2, indexing="ij")
+    along_ac = (cell_x * cell_y).ravel() >= 0  # diagonal a-c runs from (-, -) to (+, +)
+    faces = np.concatenate([
+        np.column_stack([a, b, c])[along_ac], np.column_stack([a, c, d])[along_ac],
+        np.column_stack([a, b, d])[~along_ac], np.column_stack([b, c, d])[~along_ac],
+    ])
     return trimesh.Trimesh(vertices, faces, process=False)
 
 
@@ -121,7 +134,22 @@ def capsule_triangles(capsule: np.ndarray, size_field: SizeField, max_levels: in
             break
         triangles = _subdivide(triangles[split], capsule)
     done.append(triangles)
-    return np.concatenate(done)
+    return _onto_mean_surface(np.concatenate(done), capsule)
+
+
+_GAUSS_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+"""Strang-Fix points: the panel mean of a quadratic (the sag) is exact at these three."""
+
+
+def _onto_mean_surface(triangles: np.ndarray, capsule: np.ndarray) -> np.ndarray:
+    """Shift each inscribed panel outwards along its normal by its mean sag below the surface."""
+    points = np.einsum("qk,tkd->tqd", _GAUSS_BARY, triangles).reshape(-1, 3)
+    sag = closest_on_segments(points, capsule[None])[1].reshape(-1, 3).mean(axis=1)
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    foot, _ = closest_on_segments(triangles.mean(axis=1), capsule[None])
+    normal *= np.sign(np.einsum("td,td->t", normal, triangles.mean(axis=1) - foot[:, 0]))[:, None]
+    return triangles - sag[:, None, None] * normal[:, None, :]
 
 
 def _capsule_base(capsule: np.ndarray, n_around: int = 16) -> np.ndarray:

@@ -31,7 +31,12 @@ Covers (``cover=``):
   lower half are tied to the limb by ``cloth_contact_conductance`` (S/m^2, wet skin contact);
   cloth inside the limb is compressed onto the skin and becomes part of it. Off the skin the
   cloth floats, couples neighbouring electrodes and raises the baseline; on the skin it takes
-  the body's potential. Readings are therefore substantially different from dry ones.
+  the body's potential. Readings are therefore substantially different from dry ones. The
+  cloth nodes are eliminated exactly at the touch-sense frequency (`Network.reduced`), which
+  leaves a complex network over the electrodes and the limb.
+
+The limb's flat panels are shifted onto the capsules' mean surface (`capsim.meshing`): the
+limb-induced increase then converges to 0.2-0.3 % at the default resolution instead of ~1 %.
 """
 
 from __future__ import annotations
@@ -41,7 +46,6 @@ from functools import lru_cache
 from typing import Literal
 
 import numpy as np
-import scipy.linalg
 import trimesh
 
 from capsim import electrostatics, meshing
@@ -77,8 +81,8 @@ class Resolution:
     """Smallest limb panel edge, m."""
     limb_max_size: float = 0.04
     """Largest limb panel edge, m."""
-    cloth_divisions: tuple[int, int] = (12, 9)
-    """Cloth sheet divisions along x and y."""
+    cloth_divisions: tuple[int, int] = (12, 10)
+    """Cloth sheet divisions along x and y (even: a mirror-symmetric mesh)."""
 
     def scaled(self, factor: float) -> "Resolution":
         """A finer (factor > 1) or coarser resolution."""
@@ -285,36 +289,49 @@ class Network:
 
     def readings(self, mode: Mode) -> np.ndarray:
         """Capacitance each electrode reports (6,), farads, in the given measurement mode."""
+        return measure(self.sensor, self.reduced(), self.has_limb, mode)
+
+    def reduced(self) -> np.ndarray:
+        """The network seen from the electrodes (and the limb): Y / (j omega), complex (K, K).
+
+        Y is the nodal admittance at the touch-sense frequency: j omega times the Maxwell
+        matrix plus the cloth's sheet and contact conductances. No current enters a cloth
+        node from outside, so eliminating the cloth nodes (Kron reduction) is exact, and the
+        pin strays and the body's earth coupling, which attach to the nodes kept, stay free.
+        Without a cloth this is the Maxwell matrix itself.
+        """
         n = len(self.maxwell)
-        conductance = np.zeros((n, n))
+        if n == N_ELECTRODES + self.has_limb:
+            return self.maxwell
+        omega = 2 * np.pi * self.sensor.frequency
+        y = 1j * omega * self.maxwell.astype(complex)
         links = [(int(a) + N_ELECTRODES, int(b) + N_ELECTRODES, g) for a, b, g in self.cloth_links]
         links += [
             (N_ELECTRODES + k, n - 1, g) for k, g in enumerate(self.cloth_contact) if g > 0 and self.has_limb
         ]
         for a, b, g in links:
-            conductance[[a, b], [a, b]] += g
-            conductance[a, b] -= g
-            conductance[b, a] -= g
-        return measure(self.sensor, self.maxwell, conductance, self.has_limb, mode)
+            y[[a, b], [a, b]] += g
+            y[a, b] -= g
+            y[b, a] -= g
+        kept = np.r_[np.arange(N_ELECTRODES), [n - 1] if self.has_limb else []].astype(int)
+        cloth = np.setdiff1d(np.arange(n), kept)
+        y = y[np.ix_(kept, kept)] - y[np.ix_(kept, cloth)] @ np.linalg.solve(y[np.ix_(cloth, cloth)], y[np.ix_(cloth, kept)])
+        return y / (1j * omega)
 
 
-def measure(
-    sensor: Sensor, maxwell: np.ndarray, conductance: np.ndarray | None, has_limb: bool, mode: Mode
-) -> np.ndarray:
+def measure(sensor: Sensor, network: np.ndarray, has_limb: bool, mode: Mode) -> np.ndarray:
     """What each electrode reports (..., 6), farads, for conductor networks (..., K, K).
 
-    Nodes: electrodes 0-5, then any cloth nodes, then the limb (if `has_limb`). touchRead
+    `network` is a Maxwell matrix or, with a wet cloth, the complex Y / (j omega) of
+    `Network.reduced`; nodes: electrodes 0-5, then the limb (if `has_limb`). touchRead
     drives one electrode at a time; the others are grounded ("grounded") or float on their
     pin strays ("floating"); the limb floats on the body's earth coupling (or is earthed when
-    that is None); cloth nodes float, joined by `conductance` (siemens). The reading is the
-    in-phase charge per volt, Im(I) / omega, at the touch-sense frequency; in floating mode it
-    includes the driven pin's own stray capacitance.
+    that is None). The reading is the in-phase charge per volt, Im(I) / omega, at the
+    touch-sense frequency; in floating mode it includes the driven pin's own stray capacitance.
     """
-    k = maxwell.shape[-1]
+    k = network.shape[-1]
     omega = 2 * np.pi * sensor.frequency
-    y = 1j * omega * maxwell.astype(complex)
-    if conductance is not None:
-        y = y + conductance
+    y = 1j * omega * network.astype(complex)
     nodes = list(range(k))
     if has_limb and sensor.body_ground_capacitance is None:
         nodes.remove(k - 1)  # an earthed limb is a fixed node at 0 V
@@ -328,7 +345,7 @@ def measure(
         z = np.linalg.inv(y[..., nodes, :][..., :, nodes])
         current = 1.0 / z[..., electrodes, electrodes]
     else:
-        # Neighbours at 0 V: the electrodes' Schur complement over the free (cloth, limb) nodes.
+        # Neighbours at 0 V: the electrodes' Schur complement over the free (limb) node.
         y = y[..., nodes, :][..., :, nodes]
         schur = y[..., :N_ELECTRODES, :N_ELECTRODES]
         if len(nodes) > N_ELECTRODES:

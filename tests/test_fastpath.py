@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from capsim import fastpath, limb_poses
-from capsim.fastpath_fit import geometry_sensor, load_poses, lumped_maxwell, mirror
+from capsim.fastpath_fit import geometry_sensor, load_poses, mirror
 from capsim.sensor import Resolution, Sensor
 
 VALIDATION = Path(__file__).resolve().parent.parent / "experiments" / "data"
@@ -43,26 +43,37 @@ def test_encode_decode_round_trip():
     assert np.allclose(fastpath.decode(fastpath.encode(a), 7), a, rtol=1e-12, atol=1e-30)
 
 
-def test_lumping_conserves_charge():
-    rng = np.random.default_rng(1)
-    m = rng.normal(size=(10, 10))
-    m = m + m.T
-    lumped = lumped_maxwell(m, cloth=True, has_limb=True)
-    assert lumped.shape == (8, 8)
-    assert lumped.sum() == pytest.approx(m.sum())
-    assert np.allclose(lumped[:6, :6], m[:6, :6])
-    assert lumped[6, 6] == pytest.approx(m[6:9, 6:9].sum())
+def test_encode_decode_round_trip_complex():
+    rng = np.random.default_rng(2)
+    a = (rng.normal(size=(3, 7, 7)) + 1j * rng.normal(size=(3, 7, 7))) * 1e-13
+    a = a + np.swapaxes(a, -1, -2)
+    encoded = fastpath.encode(a)
+    assert encoded.shape == (3, 56) and not np.iscomplexobj(encoded)
+    assert np.allclose(fastpath.decode(encoded, 7), a, rtol=1e-12, atol=1e-30)
 
 
-def test_mirror_maps_reference_solutions():
-    sensor = Sensor(resolution=Resolution(electrode_divisions=4, limb_size_ratio=1.0, limb_min_size=0.006))
-    limb = np.array([[-0.2, 0.02, -0.06, 0.2, 0.01, -0.07, 0.04]])
-    m = sensor.reference_network(limb).maxwell
+@pytest.mark.parametrize("cover", ["none", "wet_cloth"])
+def test_mirror_maps_reference_solutions(cover):
+    coarse = Resolution(electrode_divisions=4, limb_size_ratio=1.0, limb_min_size=0.006, cloth_divisions=(6, 4))
+    sensor = Sensor(cover=cover, resolution=coarse)
+    limb = np.array([[-0.2, 0.02, -0.04, 0.2, 0.01, -0.05, 0.04]])
+    m = sensor.reference_network(limb).reduced()
     for axis in (0, 1):
         flipped, expected = mirror(limb, m, axis)
         # The mirrored limb is meshed anew, so the two agree to discretisation accuracy; a
         # wrong electrode permutation would be off by tens of percent.
-        assert np.allclose(sensor.reference_network(flipped).maxwell, expected, rtol=2e-3, atol=1e-16)
+        got = sensor.reference_network(flipped).reduced()
+        assert np.allclose(got, expected, rtol=3e-3, atol=1e-16)
+
+
+def test_cloth_fast_path_leaves_the_circuit_free_but_not_the_cloth():
+    limb = np.array([[-0.2, 0.0, -0.06, 0.2, 0.0, -0.06, 0.04]])
+    wet = Sensor(cover="wet_cloth")
+    low = Sensor(cover="wet_cloth", stray_capacitance=(5e-12,) * 6, body_ground_capacitance=None)
+    a, b = wet.capacitance(limb, "fast", "floating"), low.capacitance(limb, "fast", "floating")
+    assert np.all(b < a - 1e-12)  # the strays enter the floating reading
+    with pytest.raises(ValueError, match="cloth_sheet_resistance"):
+        Sensor(cover="wet_cloth", cloth_sheet_resistance=1e5).capacitance(limb, "fast", "floating")
 
 
 def test_surrogate_save_load_round_trip(tmp_path):
@@ -92,9 +103,9 @@ def test_stored_validation_matches_the_current_reference():
 
 
 # The bare (and gown) fast path meets the target: >= 95 % of the poses within tolerance. The
-# wet-cloth fast path, fitted to 800 reference solves without mirror augmentation, reaches
-# ~86 %; this guards that level until it is refitted on more solves.
-REQUIRED = {"bare": 0.95, "cloth": 0.80}
+# wet-cloth fast path (1544 reference solves, mirror augmented) reaches ~90 %; this guards that
+# level until it is refitted on more solves.
+REQUIRED = {"bare": 0.95, "cloth": 0.89}
 
 
 @pytest.mark.parametrize("geometry", ["bare", "cloth"])
@@ -130,3 +141,18 @@ def test_fast_increase_is_monotonic_in_gap():
     limbs = np.array([[[-0.25, 0.0, -g - 0.04, 0.25, 0.0, -g - 0.04, 0.04]] for g in gaps])
     c = sensor.capacitance(limbs, "fast", "grounded")
     assert np.all(np.diff(c, axis=0) < 0)
+
+
+def test_fit_is_the_same_on_one_or_two_workers():
+    from dataclasses import replace
+
+    from capsim.fastpath_fit import fit
+
+    poses = load_poses(VALIDATION / "fastpath_validation_cloth")
+    few = replace(poses, capsules=poses.capsules[:8], maxwell=poses.maxwell[:8], grounded=poses.grounded[:8],
+                  floating=poses.floating[:8], kind=poses.kind[:8])
+    one, two = (fit(few, epochs=2, seed=0, members=2, hidden=8, layers=1, workers=w) for w in (1, 2))
+    assert len(one.output_mean) == 56  # the complex network: real and imaginary upper triangles
+    for a, b in zip(one.members, two.members):
+        for (wa, ba), (wb, bb) in zip(a, b):
+            assert np.array_equal(wa, wb) and np.array_equal(ba, bb)

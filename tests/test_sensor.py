@@ -47,8 +47,9 @@ def test_free_space_values_and_mirror_symmetry(bare):
     assert c.shape == (6,)
     # A lone 3 cm square has C = 0.3607 * 4 pi eps0 * side... ~1.2 pF; neighbours add a little.
     assert np.all((c > 1.0e-12) & (c < 2.0e-12))
-    assert np.allclose(c, c[[2, 1, 0, 5, 4, 3]], rtol=1e-6)  # x -> -x
-    assert np.allclose(c, c[[3, 4, 5, 0, 1, 2]], rtol=1e-6)  # y -> -y
+    # The electrode meshes are mirror symmetric, so the solve is too, to rounding.
+    assert np.allclose(c, c[[2, 1, 0, 5, 4, 3]], rtol=1e-9)  # x -> -x
+    assert np.allclose(c, c[[3, 4, 5, 0, 1, 2]], rtol=1e-9)  # y -> -y
 
 
 def test_increase_grows_as_the_limb_approaches(bare):
@@ -142,6 +143,38 @@ def test_cloth_network_is_an_rc_solve():
     b = reference(wet, forearm(0.03), "floating")
     c = reference(dry, forearm(0.03), "floating")
     assert np.all(np.abs(a - c) < np.abs(b - c))
+
+
+def test_eliminating_the_cloth_nodes_keeps_the_readings():
+    wet = Sensor(cover="wet_cloth", resolution=COARSE)
+    network = wet.reference_network(forearm(0.006))  # pressed into the cloth: contact links
+    assert np.any(network.cloth_contact > 0)
+    reduced = network.reduced()
+    assert reduced.shape == (7, 7) and np.iscomplexobj(reduced)
+    assert np.allclose(reduced, reduced.T, rtol=1e-10, atol=0)
+    # The full nodal solve, written out: every cloth panel a node, strays on the pins.
+    n, omega = len(network.maxwell), 2 * np.pi * wet.frequency
+    y = 1j * omega * network.maxwell.astype(complex)
+    links = [(int(a) + 6, int(b) + 6, g) for a, b, g in network.cloth_links]
+    links += [(6 + k, n - 1, g) for k, g in enumerate(network.cloth_contact) if g > 0]
+    for a, b, g in links:
+        y[[a, b], [a, b]] += g
+        y[a, b] -= g
+        y[b, a] -= g
+    y[n - 1, n - 1] += 1j * omega * wet.body_ground_capacitance
+    y[range(6), range(6)] += 1j * omega * np.array(wet.stray_capacitance)
+    full = (1 / np.linalg.inv(y)[range(6), range(6)]).imag / omega
+    assert np.allclose(network.readings("floating"), full, rtol=1e-12)
+    # Without a cloth the reduced network is the Maxwell matrix itself.
+    bare_network = Sensor(resolution=COARSE).reference_network(forearm(0.03))
+    assert bare_network.reduced() is bare_network.maxwell
+
+
+def test_cloth_solve_is_mirror_symmetric():
+    wet = Sensor(cover="wet_cloth", resolution=COARSE)
+    c = reference(wet, FREE, "grounded")
+    assert np.allclose(c, c[[2, 1, 0, 5, 4, 3]], rtol=1e-9)
+    assert np.allclose(c, c[[3, 4, 5, 0, 1, 2]], rtol=1e-9)
 
 
 def test_batched_shapes(bare):
