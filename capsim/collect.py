@@ -99,6 +99,7 @@ __all__ = [
     "ConfigurationError",
     "CommandPath",
     "Site",
+    "clamped",
     "collect",
     "collect_location",
     "draw_iteration",
@@ -309,15 +310,33 @@ def _period_ends(duration: float) -> np.ndarray:
     return np.minimum(np.arange(1, periods + 1) * SAMPLES_PER_TICK / SAMPLE_RATE_HZ, duration)
 
 
-def _clamped(capsules: np.ndarray, clearance: np.ndarray) -> np.ndarray:
-    """Capsules (T, M, 7) of the samples closer than SENSOR_CLEARANCE moved along -z to that limit."""
-    out = capsules.copy()
-    for _ in range(50):
-        deficit = np.maximum(SENSOR_CLEARANCE - clearance, 0.0)
-        if np.all(deficit < 1e-9):
+def clamped(capsules: np.ndarray) -> np.ndarray:
+    """Capsules (T, M, 7) of the samples closer than SENSOR_CLEARANCE moved along -z to that limit.
+
+    The shift is the smallest that clears the plate, found by doubling and bisection: moving
+    down clears a limb that presses on the plate's edge only slowly, so a fixed-point step
+    can fall short.
+    """
+    def clearance(shift: np.ndarray) -> np.ndarray:
+        moved = capsules.copy()
+        moved[:, :, [2, 5]] -= shift[:, None, None]
+        return plate_clearance(moved).min(axis=1)
+
+    low = np.zeros(len(capsules))
+    high = np.maximum(SENSOR_CLEARANCE - clearance(low), 0.0)
+    if not np.any(high > 0):
+        return capsules
+    for _ in range(40):
+        short = clearance(high) < SENSOR_CLEARANCE
+        if not short.any():
             break
-        out[:, :, [2, 5]] -= deficit[:, None, None]
-        clearance = plate_clearance(out).min(axis=1)
+        high[short] *= 2.0
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        clear = clearance(mid) >= SENSOR_CLEARANCE
+        low, high = np.where(clear, low, mid), np.where(clear, mid, high)
+    out = capsules.copy()
+    out[:, :, [2, 5]] -= high[:, None, None]
     return out
 
 
@@ -442,7 +461,7 @@ def collect_location(
                     raise CollectionError(f"{part} differs from its replay: other code collected it; use a new folder")
             teensy.read_batch(np.zeros((len(poses), 6)))
         else:
-            readings = teensy.read_batch(_capacitance(sensor, _clamped(in_sensor, clearance)))
+            readings = teensy.read_batch(_capacitance(sensor, clamped(in_sensor)))
         if b == iterations:
             lift = {
                 "clearance_m": LIFT_CLEARANCE,

@@ -45,7 +45,7 @@ from typing import Protocol
 import numpy as np
 
 from capsim import scene as scenes
-from capsim.collect import SENSOR_CLEARANCE, plate_clearance
+from capsim.collect import clamped
 from capsim.control import Controller, ForceMonitor
 from capsim.estimator import Estimator, HeightBaseline
 from capsim.readout import ReadoutConfig, Teensy
@@ -340,7 +340,7 @@ class Follower:
             self.poses.append(pose)
             self.capsules.append(capsules)
             local.append(_in_frame(capsules, pose))
-        local = _clamped(np.array(local))
+        local = clamped(np.array(local))
         self.counts.extend(self.teensy.read_batch(np.asarray(self.sensor.capacitance(local), dtype=float)))
 
 
@@ -350,15 +350,4 @@ def _in_frame(capsules: np.ndarray, pose: np.ndarray) -> np.ndarray:
     rotation, origin = pose[:3, :3], pose[:3, 3]
     out[:, :3] = (capsules[:, :3] - origin) @ rotation
     out[:, 3:6] = (capsules[:, 3:6] - origin) @ rotation
-    return out
-
-
-def _clamped(capsules: np.ndarray) -> np.ndarray:
-    """Capsules (T, M, 7) of samples closer to the plate than SENSOR_CLEARANCE moved along -z to it."""
-    out = capsules.copy()
-    for _ in range(50):
-        deficit = np.maximum(SENSOR_CLEARANCE - plate_clearance(out).min(axis=1), 0.0)
-        if np.all(deficit < 1e-9):
-            break
-        out[:, :, [2, 5]] -= deficit[:, None, None]
     return out

@@ -269,3 +269,16 @@ def test_the_module_runs_as_a_command(tmp_path):
     result = subprocess.run([sys.executable, "-m", "capsim.collect", "--out", str(tmp_path), "--iterations", "0"],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+
+
+def test_clamped_clears_a_limb_pressing_on_the_plate_edge():
+    from capsim.collect import SENSOR_CLEARANCE, clamped, plate_clearance
+
+    beside_edge = [[0.09, -0.2, -0.001, 0.09, 0.2, -0.001, 0.04]]  # cuts the plate's +x edge
+    clear = [[-0.2, 0.0, -0.05, 0.2, 0.0, -0.05, 0.04]]
+    capsules = np.array([beside_edge, clear])
+    out = clamped(capsules)
+    after = plate_clearance(out).min(axis=1)
+    assert after[0] == pytest.approx(SENSOR_CLEARANCE, abs=1e-9)  # the smallest shift that clears it
+    assert np.array_equal(out[1], capsules[1])  # a clear sample is left alone
+    assert np.allclose(out[..., [0, 1, 3, 4, 6]], capsules[..., [0, 1, 3, 4, 6]])  # moved along -z only
