@@ -1,12 +1,13 @@
 """Closed-loop trials: success with the ground truth, the sleeve failing, determinism, outputs, bad input."""
 
+import hashlib
 import json
 
 import numpy as np
 import pytest
 import torch
 
-from capsim import evaluate, scene as scenes
+from capsim import evaluate, fastpath, scene as scenes
 from capsim.meshing import capsule_sdf
 from capsim.powder import BURIED_DEPTH, SPACING, Powder
 from capsim.follow import GroundTruth
@@ -138,7 +139,13 @@ def test_no_powder_under_the_skin():
 def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
     model = evaluate.PROJECT_ROOT / evaluate.DEFAULT_MODELS[cover]
     checkpoint = torch.load(model, weights_only=True)
-    assert checkpoint["config"]["sensor"]["cover"] == cover and checkpoint["info"]["epochs"] == 100
+    assert checkpoint["config"]["sensor"]["cover"] == cover
+    # The gown model is the paper's 100-epoch recipe; the wet-cloth model was retrained for 15
+    # epochs on readings of the shipped wet-cloth fast path (README).
+    assert checkpoint["info"]["epochs"] == (100 if cover == "gown" else 15)
+    if cover == "wet_cloth":
+        shipped = hashlib.sha256(fastpath.surrogate_path("cloth").read_bytes()).hexdigest()
+        assert checkpoint["config"]["sensor"]["fastpath_sha256"] == shipped
     scenario = evaluate.TASKS[task][0]
     argv = [task, "--scenario", scenario, "--participants", "1", "--trials", "1", "--out", str(tmp_path)]
     assert evaluate.main(argv) == 0
