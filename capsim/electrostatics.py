@@ -26,7 +26,7 @@ MID_RATIO = 5.0
 """Pairs closer than this (and not near) use a 3-point Gauss rule; farther ones the centroid."""
 
 # Strang-Fix degree-2 rule on the triangle: barycentric points (interior) and weights.
-_GAUSS_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+GAUSS_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
 _GAUSS_W = np.full(3, 1 / 3)
 _CHUNK = 1 << 20
 
@@ -93,7 +93,7 @@ def potential_matrix(targets: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     near = np.nonzero(ratio < NEAR_RATIO**2)
     result[near] = triangle_potential(targets[near[0]], triangles[near[1]])
     mid = np.nonzero((ratio >= NEAR_RATIO**2) & (ratio < MID_RATIO**2))
-    quad_points = np.einsum("qk,tkd->tqd", _GAUSS_BARY, triangles)
+    quad_points = np.einsum("qk,tkd->tqd", GAUSS_BARY, triangles)
     for start in range(0, mid[0].size, _CHUNK):
         rows, cols = mid[0][start:start + _CHUNK], mid[1][start:start + _CHUNK]
         offset = quad_points[cols] - targets[rows][:, None, :]

@@ -18,6 +18,8 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
+from capsim.electrostatics import GAUSS_BARY
+
 SizeField = Callable[[np.ndarray], np.ndarray]
 """Maps points (N, 3) to the largest panel edge length wanted there (N,), metres."""
 
@@ -137,18 +139,18 @@ def capsule_triangles(capsule: np.ndarray, size_field: SizeField, max_levels: in
     return _onto_mean_surface(np.concatenate(done), capsule)
 
 
-_GAUSS_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
-"""Strang-Fix points: the panel mean of a quadratic (the sag) is exact at these three."""
-
-
 def _onto_mean_surface(triangles: np.ndarray, capsule: np.ndarray) -> np.ndarray:
-    """Shift each inscribed panel outwards along its normal by its mean sag below the surface."""
-    points = np.einsum("qk,tkd->tqd", _GAUSS_BARY, triangles).reshape(-1, 3)
+    """Shift each inscribed panel outwards along its normal by its mean sag below the surface.
+
+    The mean is taken at the three Strang-Fix points, exact for the quadratic sag.
+    """
+    points = np.einsum("qk,tkd->tqd", GAUSS_BARY, triangles).reshape(-1, 3)
     sag = closest_on_segments(points, capsule[None])[1].reshape(-1, 3).mean(axis=1)
     normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    foot, _ = closest_on_segments(triangles.mean(axis=1), capsule[None])
-    normal *= np.sign(np.einsum("td,td->t", normal, triangles.mean(axis=1) - foot[:, 0]))[:, None]
+    centroids = triangles.mean(axis=1)
+    foot, _ = closest_on_segments(centroids, capsule[None])
+    normal *= np.sign(np.einsum("td,td->t", normal, centroids - foot[:, 0]))[:, None]
     return triangles - sag[:, None, None] * normal[:, None, :]
 
 
