@@ -317,15 +317,18 @@ def clamped(capsules: np.ndarray) -> np.ndarray:
     down clears a limb that presses on the plate's edge only slowly, so a fixed-point step
     can fall short.
     """
+    need = SENSOR_CLEARANCE - plate_clearance(capsules).min(axis=1)
+    close = np.flatnonzero(need > 0)
+    if not len(close):
+        return capsules
+    near = capsules[close]
+
     def clearance(shift: np.ndarray) -> np.ndarray:
-        moved = capsules.copy()
+        moved = near.copy()
         moved[:, :, [2, 5]] -= shift[:, None, None]
         return plate_clearance(moved).min(axis=1)
 
-    low = np.zeros(len(capsules))
-    high = np.maximum(SENSOR_CLEARANCE - clearance(low), 0.0)
-    if not np.any(high > 0):
-        return capsules
+    low, high = np.zeros(len(near)), need[close]
     for _ in range(40):
         short = clearance(high) < SENSOR_CLEARANCE
         if not short.any():
@@ -336,7 +339,8 @@ def clamped(capsules: np.ndarray) -> np.ndarray:
         clear = clearance(mid) >= SENSOR_CLEARANCE
         low, high = np.where(clear, low, mid), np.where(clear, mid, high)
     out = capsules.copy()
-    out[:, :, [2, 5]] -= high[:, None, None]
+    out[close, :, 2] -= high[:, None]
+    out[close, :, 5] -= high[:, None]
     return out
 
 
