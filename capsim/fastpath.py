@@ -279,8 +279,7 @@ def _check_fitted_cloth(sensor) -> None:
 
     if sensor.cover != "wet_cloth":
         return
-    fitted = Sensor(cover="wet_cloth")
-    changed = [name for name in CLOTH_FIELDS if getattr(sensor, name) != getattr(fitted, name)]
+    changed = [name for name in CLOTH_FIELDS if getattr(sensor, name) != getattr(Sensor, name)]  # the defaults
     if changed:
         raise ValueError(
             f"the wet-cloth fast path was fitted with the default cloth; {', '.join(changed)} differ: "
