@@ -176,11 +176,18 @@ def progress_path(out: str | Path) -> Path:
     return out.with_name(f".{out.name}.progress")
 
 
+_RECIPE = ("epochs", "seed", "batch_size", "lr", "val_fraction", "augment_offset", "augment_noise")
+"""The flags that decide the trained weights (with the data)."""
+
+
+def _recipe(args: TrainArgs) -> dict:
+    return {name: getattr(args, name) for name in _RECIPE}
+
+
 def _progress_key(data: Dataset, args: TrainArgs) -> dict:
     """What a saved training state must match to be resumed."""
     return {"data": str(Path(data.path).resolve()), "data_seed": data.meta["seed"], "windows": len(data.windows),
-            "epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-            "val_fraction": args.val_fraction, "augment_offset": args.augment_offset, "augment_noise": args.augment_noise}
+            **_recipe(args)}
 
 
 def _load_progress(path: Path, key: dict) -> dict | None:
@@ -268,9 +275,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, args: TrainArgs) -> t
         "wall_time_s": earlier_wall_time + time.perf_counter() - started,
         "resumed_after_epoch": done,
     }
-    info = {"epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-            "val_fraction": args.val_fraction, "augment_offset": args.augment_offset,
-            "augment_noise": args.augment_noise, "data_seed": data.meta["seed"], "capsim_version": __version__,
+    info = {**_recipe(args), "data_seed": data.meta["seed"], "capsim_version": __version__,
             "train_windows": len(train), "final_val_loss": history["val_loss"][-1]}
     estimator = Estimator(network, norm, data.meta["sensor"], baseline, h, readings.shape[1], info=info)
     return estimator, record
@@ -397,9 +402,7 @@ def _run(args: TrainArgs) -> dict:
         "capsim_version": __version__,
         "data": {"name": Path(args.data).name, "seed": data.meta["seed"], "sensor": data.meta["sensor"],
                  **data.summary()},
-        "training": {**record, "epochs": args.epochs, "seed": args.seed, "batch_size": args.batch_size, "lr": args.lr,
-                     "val_fraction": args.val_fraction, "augment_offset": args.augment_offset,
-                     "augment_noise": args.augment_noise, "device": args.device, "threads": args.threads},
+        "training": {**record, **_recipe(args), "device": args.device, "threads": args.threads},
         "baseline": asdict(estimator.baseline),
         "evaluations": evaluations,
     }
