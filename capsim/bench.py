@@ -22,8 +22,6 @@ from capsim.sensor import Resolution, Sensor
 
 PF = 1e12
 VALIDATION = Path(__file__).resolve().parent.parent / "experiments" / "data"
-TOLERANCE_ABS = 0.002e-12
-TOLERANCE_REL = 0.02
 
 
 def machine() -> str:
@@ -103,7 +101,7 @@ def convergence(quick: bool) -> list[dict]:
 
 def fast_vs_reference(geometry: str) -> dict | None:
     """Fast path against the stored reference solves of the validation poses, both modes."""
-    from capsim.fastpath_fit import geometry_sensor, load_poses
+    from capsim.fastpath_fit import geometry_sensor, load_poses, tolerance
 
     folder = VALIDATION / f"fastpath_validation_{geometry}"
     if not folder.exists():
@@ -118,7 +116,7 @@ def fast_vs_reference(geometry: str) -> dict | None:
         fast = np.array([sensor.capacitance(c, "fast", mode) for c in poses.capsules])
         increase = np.abs(reference - free_readings[mode])
         error = np.abs(fast - reference)
-        ok = error <= np.maximum(TOLERANCE_ABS, TOLERANCE_REL * increase)
+        ok = error <= tolerance(increase)
         relative = error / np.maximum(increase, 1e-18)
         report[mode] = {
             "fraction_of_poses_within_tolerance": float(np.mean(ok.all(axis=1))),
@@ -131,7 +129,7 @@ def fast_vs_reference(geometry: str) -> dict | None:
 
 
 def throughput(geometry: str, batch: int = 20000) -> dict:
-    """Fast-path readings per second (batched) and single-reading latency; reference per pose."""
+    """Fast-path readings per second (batched, best of five) and the median single-reading latency."""
     from capsim.fastpath_fit import geometry_sensor
 
     sensor = geometry_sensor(geometry)
@@ -142,7 +140,8 @@ def throughput(geometry: str, batch: int = 20000) -> dict:
     limbs = [np.concatenate([c, np.repeat(c[-1:], 3 - len(c), axis=0)]) for c in limbs]
     poses = np.stack([limbs[i % len(limbs)] for i in range(batch)])
     sensor.capacitance(poses[:10], "fast", "floating")
-    _, seconds = _timed(sensor.capacitance, poses, "fast", "floating")
+    # Best of five: the least disturbed by whatever else the machine runs.
+    seconds = min(_timed(sensor.capacitance, poses, "fast", "floating")[1] for _ in range(5))
     single = []
     for i in range(200):
         _, s = _timed(sensor.capacitance, poses[i], "fast", "floating")

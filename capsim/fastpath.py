@@ -10,8 +10,10 @@ ensemble of small multilayer perceptrons, fitted to reference solves
 batched. The wet cloth is a distributed RC sheet; its nodes carry no external current, so
 they are eliminated exactly at the touch-sense frequency (`capsim.sensor.Network.reduced`)
 and its surrogate predicts the complex change of that reduced network instead, leaving the
-strays and the body's coupling free there too. Weights ship in capsim/data/ and load with
-`allow_pickle=False`.
+strays and the body's coupling free there too. The cloth's network is not smooth in the pose:
+a panel's contact with the skin switches on at a distance, so that surrogate also sees the
+cloth's contact pattern, computed by the reference's own rule (`cloth_features`). Weights
+ship in capsim/data/ and load with `allow_pickle=False`.
 """
 
 from __future__ import annotations
@@ -45,45 +47,130 @@ def probe_points() -> np.ndarray:
     return np.concatenate(points)
 
 
-def features(capsules: np.ndarray) -> np.ndarray:
+def features(capsules: np.ndarray, cloth: bool = False) -> np.ndarray:
     """Surrogate inputs (..., F): the limb's geometry seen from the probes.
 
     For every probe: the signed distance to the limb surface, log-scaled (cm); for the probes
     on the plate also the direction to the closest surface point and the radius of the
-    capsule it lies on (local orientation and curvature).
+    capsule it lies on (local orientation and curvature). With `cloth`, also the limb seen from
+    the wet cloth (`cloth_features`).
     """
-    capsules = np.asarray(capsules, dtype=np.float32)  # ample for distances of 0.1 mm and up
+    capsules = np.asarray(capsules, dtype=float)
     batch = capsules.shape[:-2]
-    flat = capsules.reshape(int(np.prod(batch)), 1, *capsules.shape[-2:])  # (N, 1, M, 7)
-    probes = _PROBES[None, :, None, :]  # (1, P, 1, 3)
-    p0, axis, radius = flat[..., :3], flat[..., 3:6] - flat[..., :3], flat[..., 6]
-    rel = probes - p0
-    length_sq = np.maximum(np.einsum("...d,...d->...", axis, axis), 1e-30)
-    t = np.clip(np.einsum("...d,...d->...", rel, axis) / length_sq, 0.0, 1.0)
-    offset = rel - t[..., None] * axis
-    centre_dist = np.sqrt(np.einsum("...d,...d->...", offset, offset))
-    surface = centre_dist - radius
-    sdf = surface.min(axis=-1)
+    flat = capsules.reshape(int(np.prod(batch)), *capsules.shape[-2:])  # (N, M, 7)
+    surface, t = _to_segments(_PROBES, flat)  # (N, M, P)
+    sdf = surface.min(axis=1)
     # The capsule nearest to each plate probe gives its direction and radius.
-    rows, probes = np.arange(len(flat))[:, None], _PLATE_PROBES[None, :]
-    nearest = np.argmin(surface[:, _PLATE_PROBES], axis=-1)  # (N, plate probes)
-    direction = offset[rows, probes, nearest] / np.maximum(centre_dist[rows, probes, nearest], 1e-12)[..., None]
-    local_radius = radius[rows, 0, nearest]
+    rows = np.arange(len(flat))[:, None]
+    nearest = np.argmin(surface[..., _PLATE_PROBES], axis=1)  # (N, plate probes)
+    start, axis = flat[rows, nearest, :3], flat[rows, nearest, 3:6] - flat[rows, nearest, :3]
+    offset = _PROBES[_PLATE_PROBES] - start - t[rows, nearest, _PLATE_PROBES[None, :]][..., None] * axis
+    direction = offset / np.maximum(np.linalg.norm(offset, axis=-1), 1e-12)[..., None]
+    local_radius = flat[rows, nearest, 6]
     # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
     # below it a probe may lie inside the limb, so a signed, log-like asinh.
-    out = np.concatenate(
-        [
-            np.log(np.maximum(sdf[:, _ON_PLATE], 1e-4) / 0.01),
-            np.arcsinh(sdf[:, ~_ON_PLATE] / 0.01),
-            direction.reshape(len(flat), -1),
-            np.log(local_radius / 0.05),
-        ],
-        axis=-1,
-    )
-    return out.reshape(*batch, out.shape[-1]).astype(float)
+    parts = [
+        np.log(np.maximum(sdf[:, _ON_PLATE], 1e-4) / 0.01),
+        np.arcsinh(sdf[:, ~_ON_PLATE] / 0.01),
+        direction.reshape(len(flat), -1),
+        np.log(local_radius / 0.05),
+    ]
+    if cloth:
+        parts.append(cloth_features(flat))
+    out = np.concatenate(parts, axis=-1)
+    return out.reshape(*batch, out.shape[-1])
 
 
-_PROBES = probe_points().astype(np.float32)
+def cloth_features(capsules: np.ndarray) -> np.ndarray:
+    """The default wet cloth seen from the limbs (N, M, 7): per quad of its mesh, the skin's
+    log distance from the cloth's mid-plane (cm, up to CLOTH_RANGE) and the fraction of its
+    panels at the skin's potential, touching it or pressed onto it (N, 2 Q).
+
+    The cloth sits under the plate, so near it the network follows the distance to the cloth
+    rather than to the plate; and the reference switches a panel's contact on and off at a
+    skin distance (`capsim.sensor.Sensor.cloth_contact`), a step that no smooth function of
+    distances reproduces: the same rule applied here hands the step to the surrogate.
+    """
+    mesh = _cloth_mesh()
+    quads = len(mesh.centroids) // 2
+    # Far from the cloth: the skin held at CLOTH_RANGE, no contact.
+    out = np.zeros((len(capsules), 2 * quads))
+    out[:, :quads] = np.log(CLOTH_RANGE / 0.01)
+    # The distance is 1-Lipschitz: a limb farther than CLOTH_RANGE + reach from every cover
+    # point is farther than CLOTH_RANGE from every panel.
+    near = np.flatnonzero(_surface_distance(mesh.cover_points, capsules).min(axis=1) <= CLOTH_RANGE + mesh.reach)
+    skin_gap = _surface_distance(mesh.centroids[mesh.by_quad], capsules[near])  # (n, panels), quad by quad
+    keep, contact = mesh.sensor.cloth_contact(skin_gap, np.ones(skin_gap.shape[-1]))
+    distance = np.log(np.clip(skin_gap, 0.05 * mesh.sensor.cloth_thickness, CLOTH_RANGE) / 0.01)
+    states = np.concatenate([distance, (contact > 0) | ~keep], axis=-1)  # (n, 2 panels)
+    out[near] = 0.5 * (states[:, 0::2] + states[:, 1::2])
+    return out
+
+
+CLOTH_RANGE = 0.04
+"""Metres; farther, the cloth features hold the skin at this distance (the plate's probes see it)."""
+
+
+def _to_segments(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per limb, capsule and point (N, M, P): the signed distance to the capsule's surface and
+    the parameter t in [0, 1] of the closest point on its axis.
+
+    The dot products with the points are one matrix product, in double precision (squares of
+    ~0.3 m coordinates are differenced down to millimetres), the rest is elementwise.
+    """
+    n, m = capsules.shape[:2]
+    flat = capsules.reshape(n * m, 7)
+    a, d = flat[:, :3], flat[:, 3:6] - flat[:, :3]
+    dots = np.concatenate([a, d]) @ points.T  # per capsule, its start and its axis . every point
+    a_dot_p, d_dot_p = dots[: n * m], dots[n * m:]
+    length_sq = np.maximum((d * d).sum(axis=1), 1e-30)[:, None]
+    rel_d = d_dot_p - (a * d).sum(axis=1)[:, None]  # (p - a) . d
+    rel_sq = (points**2).sum(axis=1) - 2 * a_dot_p + (a * a).sum(axis=1)[:, None]
+    t = np.clip(rel_d / length_sq, 0.0, 1.0)
+    dist = np.sqrt(np.maximum(rel_sq - t * (2 * rel_d - t * length_sq), 0.0)) - flat[:, 6:7]
+    return dist.reshape(n, m, len(points)), t.reshape(n, m, len(points))
+
+
+def _surface_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:
+    """Signed distance (N, P) from points (P, 3) to the union of each limb's capsules (N, M, 7)."""
+    return _to_segments(points, capsules)[0].min(axis=1)
+
+
+@dataclass(frozen=True)
+class _ClothMesh:
+    sensor: object
+    """The default wet-cloth `capsim.sensor.Sensor`."""
+    centroids: np.ndarray
+    by_quad: np.ndarray
+    """The panels ordered quad by quad of the cloth's mesh, two per quad."""
+    cover_points: np.ndarray
+    """A 5 x 5 grid over the cloth's mid-plane; every centroid lies within `reach` of one."""
+    reach: float
+
+
+@lru_cache(maxsize=1)
+def _cloth_mesh() -> _ClothMesh:
+    from capsim.meshing import graded_nodes
+    from capsim.sensor import PLATE_SIZE, Sensor, cloth_sheet
+
+    sensor = Sensor(cover="wet_cloth")
+    triangles, _ = cloth_sheet(sensor)
+    centroids = triangles.mean(axis=1)
+    nx, ny = sensor.resolution.cloth_divisions
+    # The sheet's nodes are graded towards its edges (`capsim.meshing.rectangle_sheet`).
+    ix = np.searchsorted(PLATE_SIZE[0] * (graded_nodes(nx) - 0.5), centroids[:, 0]) - 1
+    iy = np.searchsorted(PLATE_SIZE[1] * (graded_nodes(ny) - 0.5), centroids[:, 1]) - 1
+    by_quad = np.argsort(ix * ny + iy, kind="stable")
+    if not np.array_equal(np.bincount(ix * ny + iy, minlength=nx * ny), np.full(nx * ny, 2)):
+        raise RuntimeError("the cloth mesh is not two triangles per quad")
+    lo, hi = centroids.min(axis=0), centroids.max(axis=0)
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 5), np.linspace(lo[1], hi[1], 5), indexing="ij")
+    cover = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, centroids[0, 2])])
+    reach = np.linalg.norm(centroids[:, None] - cover[None], axis=-1).min(axis=1).max()
+    return _ClothMesh(sensor, centroids, by_quad, cover, float(reach))
+
+
+_PROBES = probe_points()
 _ON_PLATE = _PROBES[:, 2] == 0.0
 _PLATE_PROBES = np.flatnonzero(_ON_PLATE)
 
@@ -138,7 +225,8 @@ class Surrogate:
 
     def predict(self, capsules: np.ndarray) -> np.ndarray:
         """The encoded targets (..., T) for limbs (..., M, 7)."""
-        inputs = ((features(capsules) - self.input_mean) / self.input_std).astype(np.float32)
+        cloth = np.iscomplexobj(self.free_space)  # the wet cloth's network is complex
+        inputs = ((features(capsules, cloth) - self.input_mean) / self.input_std).astype(np.float32)
         x = inputs.reshape(-1, inputs.shape[-1])
         # All members at once: their first layers side by side, the rest as batched matmuls.
         # numpy has the lower call overhead for a few poses, torch the faster kernels for many.
@@ -266,7 +354,10 @@ def _capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
     if capsules.shape[-2] == 0:
         free = np.broadcast_to(surrogate.free_space, (*batch, *surrogate.free_space.shape))
         return measure(sensor, free, False, mode)
-    return measure(sensor, surrogate.maxwell(sensor.effective_capsules(capsules)), True, mode)
+    readings = measure(sensor, surrogate.maxwell(sensor.effective_capsules(capsules)), True, mode)
+    if not np.all(np.isfinite(readings)):
+        raise ValueError("a limb pose lies far outside the fast path's fitted range; use method='reference'")
+    return readings
 
 
 CLOTH_FIELDS = ("cloth_thickness", "cloth_sheet_resistance", "cloth_contact_conductance", "frequency")

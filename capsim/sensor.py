@@ -201,7 +201,7 @@ class Sensor:
 
     def _cloth_panels(self, capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cloth panels off the skin, their sheet links (i, j, siemens) and contact conductances."""
-        triangles, links = _cloth_sheet(self)
+        triangles, links = cloth_sheet(self)
         skin_gap = (
             meshing.capsule_sdf(triangles.mean(axis=1), capsules) if len(capsules) else np.full(len(triangles), np.inf)
         )
@@ -224,7 +224,7 @@ class Sensor:
 
 
 @lru_cache(maxsize=8)
-def _cloth_sheet(sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
+def cloth_sheet(sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
     """The cloth's panels (sensor frame) and the sheet conductance between neighbours.
 
     Panels sharing an edge are joined by sigma * edge length / centre distance (sigma = 1/R_s).

@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 
 from capsim import fastpath, limb_poses
-from capsim.fastpath_fit import geometry_sensor, load_poses, mirror
+from capsim.fastpath_fit import geometry_sensor, load_poses, mirror, tolerance
 from capsim.sensor import Resolution, Sensor
 
 VALIDATION = Path(__file__).resolve().parent.parent / "experiments" / "data"
-TOL_ABS, TOL_REL = 0.002e-12, 0.02
 
 
 def test_probes_are_mirror_symmetric():
@@ -31,9 +30,46 @@ def test_features_follow_the_limb():
     assert f_near.shape == (n_probes + 4 * n_plate,)  # distances; direction and radius on the plate
     # At the plate centre the signed distance is the gap, 1 cm: log(1 cm / 1 cm) = 0.
     centre = np.argmin(np.linalg.norm(fastpath.probe_points(), axis=1))
-    assert f_near[centre] == pytest.approx(0.0, abs=1e-6)  # computed in single precision
+    assert f_near[centre] == pytest.approx(0.0, abs=1e-9)
     assert np.all(f_far[:35] > f_near[:35])
     assert fastpath.features(np.stack([near, far])).shape == (2, len(f_near))
+
+
+def test_cloth_features_follow_the_reference_contact_rule():
+    sensor = Sensor(cover="wet_cloth")
+    # Skin 3 mm under the cloth's mid-plane (touching) over x > 0, far from it over x < 0.
+    limb = np.array([[0.01, -0.2, -0.008 - 0.05, 0.01, 0.2, -0.008 - 0.05, 0.05]])
+    quads = np.prod(sensor.resolution.cloth_divisions)
+    got = fastpath.cloth_features(limb[None].astype(np.float32))[0]
+    assert got.shape == (2 * quads,)
+    _, _, contact = sensor._cloth_panels(limb)
+    touching = got[quads:]
+    # The fractions are those of the reference's panels (two per quad), and they switch on
+    # only where the skin is within half the cloth's thickness.
+    assert touching.sum() * 2 == pytest.approx(np.count_nonzero(contact))
+    assert 0 < touching.sum() < quads
+    assert fastpath.features(limb, cloth=True).shape == (len(fastpath.features(limb)) + 2 * quads,)
+
+
+def test_torch_circuit_is_the_sensor_circuit():
+    import torch
+
+    from capsim.fastpath_fit import ReadingsLoss, circuit_readings, decode_torch
+    from capsim.sensor import measure
+
+    poses = load_poses(VALIDATION / "fastpath_validation_cloth")
+    sensor = geometry_sensor("cloth")
+    change = poses.maxwell[:20].copy()
+    change[:, :6, :6] -= poses.free_space
+    y = fastpath.encode(change)
+    mean, std = y.mean(0), y.std(0) + 1e-6
+    loss = ReadingsLoss.build(0.1, sensor, y, poses.free_space, mean, std)
+    expected = np.concatenate([measure(sensor, poses.maxwell[:20], True, m) for m in ("grounded", "floating")], -1)
+    assert np.allclose(loss.readings, expected, rtol=1e-9)
+    readings, tol, mean_t, std_t, fixed, stray = loss.torch_terms()
+    got = circuit_readings(decode_torch(torch.tensor((y - mean) / std), mean_t, std_t, 7), fixed, stray)
+    assert np.allclose(got.numpy(), expected * 1e12, rtol=1e-9)
+    assert np.all(tol.numpy() >= 0.002 - 1e-12)
 
 
 def test_encode_decode_round_trip():
@@ -102,10 +138,7 @@ def test_stored_validation_matches_the_current_reference():
     assert np.allclose(got, poses.grounded[i], rtol=1e-9)
 
 
-# The bare (and gown) fast path meets the target: >= 95 % of the poses within tolerance. The
-# wet-cloth fast path (1544 reference solves, mirror augmented) reaches ~90 %; this guards that
-# level until it is refitted on more solves.
-REQUIRED = {"bare": 0.95, "cloth": 0.89}
+# Both fast paths meet the target: >= 95 % of the poses within tolerance in both modes.
 
 
 @pytest.mark.parametrize("geometry", ["bare", "cloth"])
@@ -119,9 +152,18 @@ def test_fast_agrees_with_reference_on_validation_poses(geometry, mode):
         baseline = free[mode]
     reference = getattr(poses, mode)
     fast = np.array([sensor.capacitance(c, "fast", mode) for c in poses.capsules])
-    tolerance = np.maximum(TOL_ABS, TOL_REL * np.abs(reference - baseline))
-    within = np.all(np.abs(fast - reference) <= tolerance, axis=1)
-    assert within.mean() >= REQUIRED[geometry], f"{within.mean():.3f} of poses within tolerance"
+    within = np.all(np.abs(fast - reference) <= tolerance(reference - baseline), axis=1)
+    assert within.mean() >= 0.95, f"{within.mean():.3f} of poses within tolerance"
+
+
+def test_fast_refuses_to_return_what_it_cannot_compute(monkeypatch):
+    from dataclasses import replace
+
+    broken = replace(fastpath.shipped_surrogate("bare"), output_mean=fastpath.shipped_surrogate("bare").output_mean + 1e3)
+    monkeypatch.setattr(fastpath, "shipped_surrogate", lambda geometry: broken)
+    limb = np.array([[-0.2, 0.0, -0.06, 0.2, 0.0, -0.06, 0.04]])
+    with pytest.raises(ValueError, match="outside the fast path's fitted range"), np.errstate(all="ignore"):
+        Sensor().capacitance(limb, "fast", "grounded")
 
 
 def test_fast_is_batched_and_deterministic():
@@ -151,7 +193,8 @@ def test_fit_is_the_same_on_one_or_two_workers():
     poses = load_poses(VALIDATION / "fastpath_validation_cloth")
     few = replace(poses, capsules=poses.capsules[:8], maxwell=poses.maxwell[:8], grounded=poses.grounded[:8],
                   floating=poses.floating[:8], kind=poses.kind[:8])
-    one, two = (fit(few, epochs=2, seed=0, members=2, hidden=8, layers=1, workers=w) for w in (1, 2))
+    one, two = (fit(few, epochs=2, seed=0, members=2, hidden=8, layers=1, workers=w, readings_weight=0.1)
+                for w in (1, 2))
     assert len(one.output_mean) == 56  # the complex network: real and imaginary upper triangles
     for a, b in zip(one.members, two.members):
         for (wa, ba), (wb, bb) in zip(a, b):
