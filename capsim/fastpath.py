@@ -119,7 +119,7 @@ def _to_segments(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarray, 
     ~0.3 m coordinates are differenced down to millimetres), the rest is elementwise.
     """
     n, m = capsules.shape[:2]
-    flat = capsules.reshape(n * m, 7)
+    flat = np.asarray(capsules, dtype=float).reshape(n * m, 7)
     a, d = flat[:, :3], flat[:, 3:6] - flat[:, :3]
     dots = np.concatenate([a, d]) @ points.T  # per capsule, its start and its axis . every point
     a_dot_p, d_dot_p = dots[: n * m], dots[n * m:]

@@ -29,7 +29,7 @@ import numpy as np
 
 from capsim import fastpath, fileio, limb_poses
 from capsim.cli import Parser
-from capsim.sensor import N_ELECTRODES, Sensor
+from capsim.sensor import N_ELECTRODES, Sensor, measure
 
 MAX_CAPSULES = 2
 CHUNK = 8
@@ -217,8 +217,6 @@ class ReadingsLoss:
     def build(cls, weight: float, sensor: Sensor, y: np.ndarray, free_space: np.ndarray,
               y_mean: np.ndarray, y_std: np.ndarray) -> "ReadingsLoss":
         """The term for encoded targets `y` of networks around `free_space`, measured by `sensor`."""
-        from capsim.sensor import measure
-
         if sensor.body_ground_capacitance is None:
             raise ValueError("the readings loss needs a floating limb (body_ground_capacitance)")
         k = len(free_space) + 1
