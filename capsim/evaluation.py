@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capsim import cli, fileio, human, resources
+from capsim import cli, fileio, human, resources, washcloth
 from capsim.constants import N_CHANNELS, WINDOW
 from capsim.errors import ConfigurationError
 from capsim.estimator import load_estimator
@@ -33,6 +33,7 @@ from capsim.policy import (
     OpenLoop,
     PoseEstimator,
 )
+from capsim.powder import MIN_PRESSURE
 from capsim.processes import die_with_parent, stop_workers
 from capsim.readout import ReadoutConfig
 from capsim.scene import SLEEVE_RADIUS
@@ -101,6 +102,12 @@ class Args:
     """Standard deviation (fraction of the reading) of the drift common to all pins."""
     sleeve_radius: float = SLEEVE_RADIUS
     """Radius (m) of the gown sleeve's opening."""
+    cloth_modulus: float = washcloth.COMPRESSIVE_MODULUS
+    """Compressive modulus (Pa) of the bathing washcloth."""
+    cloth_thickness: float = washcloth.THICKNESS
+    """Uncompressed thickness (m) of the bathing washcloth."""
+    wipe_pressure: float = MIN_PRESSURE
+    """Mean cloth pressure (Pa) that wipes powder off (bathing success)."""
     loop_off: tuple[str, ...] = ()
     """Loop options switched off for an ablation (`capsim.policy.LOOP_OPTIONS`)."""
     fault: tuple[str, ...] = ()
@@ -146,7 +153,8 @@ class Args:
         """The world the trials run in."""
         readout = ReadoutConfig(drift_std_counts=self.drift_pin, gain_drift_std=self.drift_gain)
         return World(motion_period_s=self.motion_period, readout=readout, sleeve_radius_m=self.sleeve_radius,
-                     loop=LoopOptions.without(*self.loop_off))
+                     loop=LoopOptions.without(*self.loop_off), cloth_modulus_pa=self.cloth_modulus,
+                     cloth_thickness_m=self.cloth_thickness, wipe_pressure_pa=self.wipe_pressure)
 
     @property
     def cover(self) -> str:
@@ -329,6 +337,9 @@ def summarise(trials: list[dict], names: Sequence[str]) -> dict:
         else:
             summary["powder_remaining"] = mean("powder_remaining")
             summary["powder_fraction_removed"] = mean("powder_fraction_removed")
+            summary["powder_removed_at_pa"] = {
+                key: float(np.mean([m["powder_removed_at_pa"][key] for m in metrics]))
+                for key in (metrics[0]["powder_removed_at_pa"] if metrics else ())}
         out[name] = summary
     return out
 

@@ -24,6 +24,12 @@ measured sensor frame, within MAX_LEAD (1 cm, the advance over one estimate wind
 2 cm/s) along each axis, and its rotation within MAX_LEAD_ANGLE (0.1 rad: 1 cm over the 10 cm
 span of the electrode grid). Inside the band it is the plain integration, so the arm's small
 steady compliance error does not become an offset of the loop. Off: no band.
+In a contact task (bathing, `press_limit` = inf) the band does not bound how far the target leads
+the measured pose *into* the limb (-z of the sensor frame): there the lead is not windup but the
+only way the paper's law can press the cloth through a compliant arm (its force is about the
+arm's stiffness, ~170 N/m at the tool, times the lead), and a 1 cm bound would cap the wiping
+force near 1.7 N whatever the law asks for. What bounds that lead is the force: the arm's yield
+(8-14 N, `capsim.control.YIELD_FORCE`) and the 20 N stop.
 
 Roll. The sensor cannot see its roll about the limb axis (a cylinder looks the same from every
 side), and the four actions do not set it: yawing about the normal of a pitched sensor (up a
@@ -103,15 +109,16 @@ class SensorModel(Protocol):
         ...
 
 
-def within_lead(target: np.ndarray, measured: np.ndarray) -> np.ndarray:
+def within_lead(target: np.ndarray, measured: np.ndarray, press_limit: float = MAX_LEAD) -> np.ndarray:
     """`target` (4, 4) moved into the band around `measured` (4, 4): its offset in the measured
-    frame clipped to MAX_LEAD per axis, its rotation from it to MAX_LEAD_ANGLE."""
+    frame clipped to MAX_LEAD per axis (to `press_limit` towards the limb, -z), its rotation from
+    it to MAX_LEAD_ANGLE."""
     relative = np.linalg.solve(measured, target)
     rotation = Rotation.from_matrix(relative[:3, :3]).as_rotvec()
     angle = np.linalg.norm(rotation)
     if angle > MAX_LEAD_ANGLE:
         relative[:3, :3] = Rotation.from_rotvec(rotation * (MAX_LEAD_ANGLE / angle)).as_matrix()
-    relative[:3, 3] = np.clip(relative[:3, 3], -MAX_LEAD, MAX_LEAD)
+    relative[:3, 3] = np.clip(relative[:3, 3], [-MAX_LEAD, -MAX_LEAD, -press_limit], MAX_LEAD)
     return measured @ relative
 
 
@@ -144,7 +151,8 @@ class Follower:
     Arguments: the built `scene`; `sensor` (capacitance of capsules in the sensor frame, farads);
     `readout` and `seed` of the Teensy; `force_threshold` (N) of the force stop; `time_limit`
     (s) of the traverse after the first window; `avoid_collisions` of the `Controller` (the
-    rigid tool and arm keep 5 mm off the limb; the washcloth is meant to touch it).
+    rigid tool and arm keep 5 mm off the limb; the washcloth is meant to touch it); `press_limit`
+    (m) of the anti-windup band towards the limb (module docstring; inf for a contact task).
 
     Faults (`capsim.faults`): `faults` are injected, sensor faults into the counts as they are
     read (times after the start of the traverse), a jerk into the scene's limb. `monitor`
@@ -175,6 +183,7 @@ class Follower:
         faults: tuple[Fault, ...] = (),
         monitor: SensorMonitor | bool = True,
         retreat: float = 0.05,
+        press_limit: float = MAX_LEAD,
     ):
         self.scene = scene
         self.sensor = sensor
@@ -211,6 +220,7 @@ class Follower:
             monitor = SensorMonitor(free, np.asarray(config.noise_std_counts))
         self.monitor = monitor or None
         self.retreat = float(retreat)
+        self.press_limit = float(press_limit)
         self.events: list[tuple[float, str]] = []
         self._retreat_from: np.ndarray | None = None
         self._retreat_ticks = 0
@@ -292,7 +302,7 @@ class Follower:
         advance[0, 3] = ADVANCE_SPEED * CONTROL_PERIOD
         target = self.target @ step_transform(estimate, action) @ advance
         if self.options.anti_windup:
-            target = within_lead(target, self.scene.sensor_pose())
+            target = within_lead(target, self.scene.sensor_pose(), self.press_limit)
         self.target = level(target)
         self.controller.set_target(self.target)
         self._run_period()

@@ -55,7 +55,8 @@ from capsim import scene as scenes
 from capsim import washcloth
 from capsim.meshing import closest_on_segments
 
-__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "MIN_PRESSURE", "SEGMENTS", "SPACING", "WIPE_DISTANCE", "Powder"]
+__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "MIN_PRESSURE", "SEGMENTS", "SPACING", "THRESHOLDS", "WIPE_DISTANCE",
+           "Powder"]
 
 SEGMENTS: dict[str, tuple[tuple[int, float, float], ...]] = {
     "leg": ((1, 0.0, scenes.TRAVERSALS["leg"][-1][2]),),
@@ -71,6 +72,9 @@ MIN_PRESSURE = 5.0 * 133.322
 """Mean element pressure (Pa) that wipes: 5 mmHg (Konya et al.)."""
 WIPE_DISTANCE = 0.02
 """Pressed sliding (m) that removes a particle: one wipe."""
+THRESHOLDS = (0.0, 100.0, 200.0, 333.0, 500.0, 667.0, 1000.0, 1333.0)
+"""Wipe thresholds (Pa) at which every trial also reports what it would have removed (0 to 10 mmHg;
+at 0 Pa: every particle the cloth touched while sliding 2 cm over it, the cloth's reach)."""
 BURIED_DEPTH = 0.001
 """A grid point deeper than this (m) inside another capsule is under the skin, not on it."""
 
@@ -112,7 +116,7 @@ class Powder:
         self.slid = np.zeros(len(self._index))
         """Pressed sliding (m) of the cloth over each particle so far."""
         self.history: list[tuple[np.ndarray, np.ndarray]] = []
-        """Per tick: (pressure (Pa) of the element touching each particle, 0 where none; slide (m))."""
+        """Per tick: (pressure (Pa) of the element touching each particle, NaN where none; slide (m))."""
         self._cloth = washcloth.Washcloth(scene.model, scene.limb_geom_names)
         self._last: np.ndarray | None = None
 
@@ -155,15 +159,16 @@ class Powder:
 
     def touching(self, scene: scenes.Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Where the particles are under the cloth now: their carrier-frame positions (N, 3), the
-        element touching each (-1: none) and that element's pressure (Pa, 0 where none)."""
+        element touching each (-1: none) and that element's pressure (Pa, NaN where none, so that
+        no threshold, 0 Pa included, credits an untouched particle)."""
         cloth, data = self._cloth, scene.data
         origin, rotation = cloth.frame(data)
         local = (self.positions(scene.limb_capsules_world()) - origin) @ rotation
         element = cloth.element_at(local[:, :2])
-        face = -(washcloth.THICKNESS - cloth.compressions(data))
+        face = -(cloth.thickness - cloth.compressions(data))
         gap = face[np.maximum(element, 0)] - local[:, 2]
         element = np.where((element >= 0) & (gap <= self.drape), element, -1)
-        pressure = np.where(element >= 0, cloth.pressures(data)[np.maximum(element, 0)], 0.0)
+        pressure = np.where(element >= 0, cloth.pressures(data)[np.maximum(element, 0)], np.nan)
         return local, element, pressure
 
     def update(self, scene: scenes.Scene) -> None:

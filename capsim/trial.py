@@ -12,18 +12,24 @@ bathing-arm        bathing_arm  static     hand -> shoulder, elbow 90 deg, forea
 
 Dressing: y_desired = (0, 5 cm, 0, 0), 10 N force stop, the paper's gains (the motion gains with
 human motion); the gown sensor model. Bathing: y_desired = (0, 1 cm, 0, 0), 20 N, the static
-gains; the wet-cloth sensor model; the trial starts with the sensor 1 cm above the skin.
+gains; the wet-cloth sensor model; the trial starts with the sensor 1 cm above the skin and the
+washcloth laid on it (`Washcloth.rest_on_limb`); the anti-windup band does not bound how far the
+target presses into the limb (`Scenario.press_limit`, `capsim.follow`).
 
 The world (`World`): the human motion's period and amplitude (`capsim.human.Motion`), the
 Teensy readout (`capsim.readout.ReadoutConfig`: noise, per-pin and common drift), the gown
-sleeve's opening and what the loop adds to the paper's law (`capsim.policy.LoopOptions`). Each
-default states its source where it is defined; sweeps vary them.
+sleeve's opening, the washcloth's modulus and thickness (`capsim.washcloth`), the wipe
+threshold (`capsim.powder`) and what the loop adds to the paper's law
+(`capsim.policy.LoopOptions`). Each default states its source where it is defined; sweeps vary
+them.
 
 Success, measured:
 - Dressing: the sensor reaches the top of the shoulder (end of the traversal) with the sleeve
   around the upper arm (`Scene.sleeve_encircles(0)`), without a force stop and without the
   sleeve failing on the way (`Sleeve`).
-- Bathing: all visible powder wiped (`capsim.powder`) without a force stop.
+- Bathing: all visible powder wiped (`capsim.powder`, at `World.wipe_pressure_pa`) without a
+  force stop; every trial also reports the fraction each of `capsim.powder.THRESHOLDS` would have
+  removed (`powder_removed_at_pa`).
 
 Metrics per trial, over the traverse (after the first window): the sensor origin's distance to
 the limb surface measured as the paper did (to the segments wrist-elbow-shoulder or
@@ -43,11 +49,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from capsim import human, scene as scenes
+from capsim import human, powder as powders, scene as scenes, washcloth
 from capsim.constants import WINDOW
 from capsim.errors import ConfigurationError
 from capsim.faults import Fault, parse_faults
-from capsim.follow import Follower, SensorModel
+from capsim.follow import MAX_LEAD, Follower, SensorModel
 from capsim.geometry import limb_distance
 from capsim.monitor import SensorMonitor
 from capsim.policy import (
@@ -112,6 +118,13 @@ class Scenario:
         return 0.05 if self.task == "dressing" else 0.02
 
     @property
+    def press_limit(self) -> float:
+        """How far (m) the target may lead the measured pose into the limb (`capsim.follow`):
+        the anti-windup band's 1 cm for dressing, unbounded for bathing, whose contact force is
+        that lead through the compliant arm (bounded by the yield and the force stop)."""
+        return MAX_LEAD if self.task == "dressing" else math.inf
+
+    @property
     def start_height(self) -> float:
         """Sensor height (m) above the limb at the start."""
         return 0.05 if self.task == "dressing" else 0.01
@@ -147,14 +160,31 @@ class World:
     """Radius (m) of the gown sleeve's opening: its perimeter is the loop the limb must fit through."""
     loop: LoopOptions = field(default_factory=LoopOptions)
     """What the closed loop adds to the paper's PD law."""
+    cloth_modulus_pa: float = washcloth.COMPRESSIVE_MODULUS
+    """Compressive modulus (Pa) of the bathing washcloth (`capsim.washcloth`)."""
+    cloth_thickness_m: float = washcloth.THICKNESS
+    """Uncompressed thickness (m) of the bathing washcloth (`capsim.washcloth`)."""
+    wipe_pressure_pa: float = powders.MIN_PRESSURE
+    """Mean cloth pressure (Pa) that wipes powder off (`capsim.powder`)."""
 
     def __post_init__(self) -> None:
-        for name in ("motion_period_s", "sleeve_radius_m"):
+        for name in ("motion_period_s", "sleeve_radius_m", "cloth_modulus_pa", "cloth_thickness_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
         if not (math.isfinite(self.motion_amplitude_m) and self.motion_amplitude_m >= 0):
             raise ValueError(f"motion_amplitude_m must be a non-negative number, got {self.motion_amplitude_m!r}")
+        if not (math.isfinite(self.wipe_pressure_pa) and self.wipe_pressure_pa >= 0):
+            raise ValueError(f"wipe_pressure_pa must be a non-negative number, got {self.wipe_pressure_pa!r}")
+        if self.cloth_thickness_m > washcloth.MAX_THICKNESS:
+            raise ValueError(f"cloth_thickness_m must be at most {washcloth.MAX_THICKNESS} m, got {self.cloth_thickness_m!r}")
+
+    def dress(self, scene: scenes.Scene) -> None:
+        """Give a bathing scene's washcloth this world's modulus and thickness (the compiled model
+        is left as built where they are the defaults)."""
+        if (self.cloth_modulus_pa, self.cloth_thickness_m) != (washcloth.COMPRESSIVE_MODULUS, washcloth.THICKNESS):
+            washcloth.Washcloth(scene.model, scene.limb_geom_names).configure(
+                modulus=self.cloth_modulus_pa, thickness=self.cloth_thickness_m)
 
 def trial_seed(seed: int, scenario: str, participant: str, trial: int) -> int:
     """The seed of one trial's motion and readout noise: a function of its coordinates only."""
@@ -265,15 +295,18 @@ def run_trial(
     motion = None if scenario.motion == "static" else human.Motion(
         scenario.motion, amplitude=world.motion_amplitude_m, period=world.motion_period_s, seed=rng_seed)
     scene = scenes.build_scene(participant, scenario.pose, motion=motion, start_height=scenario.start_height)
+    if scenario.task == "bathing":
+        world.dress(scene)
+        washcloth.Washcloth(scene.model, scene.limb_geom_names).rest_on_limb(scene.data)
     normalisation = getattr(getattr(estimator, "estimator", None), "normalisation", None)
     free_space = np.asarray(sensor.capacitance(np.zeros((0, 7))), dtype=float) * world.readout.counts_per_farad
     monitor = SensorMonitor(free_space, np.asarray(world.readout.noise_std_counts),
                             None if normalisation is None else (normalisation.input_mean, normalisation.input_std))
     follower = Follower(scene, sensor, force_threshold=scenario.force_threshold, seed=rng_seed,
                         readout=world.readout, options=world.loop, faults=faults, monitor=monitor,
-                        retreat=scenario.retreat)
+                        retreat=scenario.retreat, press_limit=scenario.press_limit)
     policy = ContourPolicy(estimator, scenario.gains, scenario.desired, options=world.loop)
-    powder = Powder(scene) if scenario.task == "bathing" else None
+    powder = Powder(scene, min_pressure=world.wipe_pressure_pa) if scenario.task == "bathing" else None
     sleeve = Sleeve(world.sleeve_radius_m) if scenario.task == "dressing" else None
     recording = nullcontext()
     if record is not None:
@@ -356,7 +389,8 @@ def run_trial(
     }
     if powder is not None:
         metrics.update(powder_particles=len(powder), powder_remaining=powder.remaining,
-                       powder_fraction_removed=powder.fraction_removed)
+                       powder_fraction_removed=powder.fraction_removed,
+                       powder_removed_at_pa={f"{p:g}": powder.fraction_removed_at(p) for p in powders.THRESHOLDS})
     else:
         metrics.update(min_sleeve_slack_cm=100 * sleeve.slack, snagged=failure == "snag",
                        slipped=failure == "slipped off")

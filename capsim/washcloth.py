@@ -54,7 +54,7 @@ import numpy as np
 
 __all__ = [
     "ARMATURE", "BODY", "COLUMNS", "COMPRESSIVE_MODULUS", "ELEMENT_AREA", "ELEMENT_SIZE", "FRICTION", "LENGTH",
-    "MASS", "MAX_COMPRESSION", "RELAXATION_TIME", "ROWS", "THICKNESS", "WIDTH", "Washcloth", "element_centres",
+    "MASS", "MAX_COMPRESSION", "MAX_THICKNESS", "RELAXATION_TIME", "ROWS", "THICKNESS", "WIDTH", "Washcloth", "element_centres",
     "element_damping", "element_name", "element_stiffness", "segment_xml",
 ]
 
@@ -70,6 +70,8 @@ ELEMENT_AREA = ELEMENT_SIZE[0] * ELEMENT_SIZE[1]
 """One element's footprint area (m^2)."""
 THICKNESS = 0.012
 """Uncompressed thickness (m): a washcloth folded to 4 layers of ~3 mm wet terry."""
+MAX_THICKNESS = 0.03
+"""Thickest cloth (m) `Washcloth.configure` takes: a bath towel folded to four layers."""
 COMPRESSIVE_MODULUS = 2.5e3
 """Secant compressive modulus (Pa) of the cloth: 626 Pa at 25 % strain."""
 MAX_COMPRESSION = 0.006
@@ -193,13 +195,33 @@ class Washcloth:
         limits = np.flatnonzero(data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
         for row in limits:
             where = np.flatnonzero(self.joints == data.efc_id[row])
-            if len(where) and q[where[0]] > 0.5 * MAX_COMPRESSION:
+            if len(where) and q[where[0]] > 0.25 * self.thickness:
                 force[where[0]] += data.efc_force[row]
         return np.maximum(force, 0.0)
 
     def pressures(self, data: mujoco.MjData) -> np.ndarray:
         """Mean pressure (Pa) of each element on the skin: its transmitted force over its footprint."""
         return self.transmitted_forces(data) / ELEMENT_AREA
+
+    def rest_on_limb(self, data: mujoco.MjData, iterations: int = 10) -> None:
+        """Lay the cloth on the skin where the plate is now: each element that would reach into
+        the limb is compressed by that depth (up to its stop), so a trial starts with the cloth
+        resting on the skin instead of resolving an overlap in one physics step."""
+        limb = set(int(g) for g in self.limb_geoms)
+        for _ in range(iterations):
+            mujoco.mj_forward(self.model, data)
+            depth = np.zeros(len(self.geoms))
+            for c in range(data.ncon):
+                contact = data.contact[c]
+                g1, g2 = int(contact.geom1), int(contact.geom2)
+                element = self._element_of_geom.get(g1, self._element_of_geom.get(g2))
+                if element is not None and {g1, g2} & limb:
+                    depth[element] = max(depth[element], -float(contact.dist))
+            if depth.max() < 1e-5:
+                break
+            q = data.qpos[self.qpos_index] + depth
+            data.qpos[self.qpos_index] = np.minimum(q, self.model.jnt_range[self.joints, 1])
+        mujoco.mj_forward(self.model, data)
 
     def frame(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """World position (3,) and rotation (3, 3) of the carrier frame (the sensor frame)."""
@@ -212,9 +234,31 @@ class Washcloth:
         inside = (col >= 0) & (col < COLUMNS) & (row >= 0) & (row < ROWS)
         return np.where(inside, row * COLUMNS + col, -1)
 
-    def configure(self, *, modulus: float | None = None, damping_time: float | None = None) -> None:
-        """Change the cloth's compressive modulus (Pa) and relaxation time (s) in the compiled model
-        (for sweeps; the geometry stays)."""
-        k = element_stiffness(COMPRESSIVE_MODULUS if modulus is None else modulus)
-        self.model.jnt_stiffness[self.joints] = k
-        self.model.dof_damping[self.dof_index] = k * (RELAXATION_TIME if damping_time is None else damping_time)
+    @property
+    def thickness(self) -> float:
+        """Uncompressed thickness (m) of the cloth in this model (THICKNESS unless `configure`d)."""
+        return 2.0 * float(self.model.geom_size[self.geoms[0], 2])
+
+    def configure(self, *, modulus: float | None = None, damping_time: float | None = None,
+                  thickness: float | None = None) -> None:
+        """Change the cloth's compressive modulus (Pa), relaxation time (s) and uncompressed
+        thickness (m) in the compiled model (for the world's parameters and sweeps); the stiffness
+        follows E A / t and the stop half the thickness, as for the defaults."""
+        model = self.model
+        if thickness is not None:
+            if not (np.isfinite(thickness) and 0.0 < thickness <= MAX_THICKNESS):
+                raise ValueError(f"cloth thickness must be in (0, {MAX_THICKNESS}] m, got {thickness!r}")
+            half = 0.5 * float(thickness)
+            model.geom_size[self.geoms, 2] = half
+            model.geom_pos[self.geoms, 2] = -half
+            model.geom_aabb[self.geoms, 5] = half
+            model.geom_rbound[self.geoms] = np.linalg.norm(model.geom_size[self.geoms], axis=1)
+            model.body_ipos[model.geom_bodyid[self.geoms], 2] = -half
+            model.jnt_range[self.joints, 1] = half
+        if modulus is not None and not (np.isfinite(modulus) and modulus > 0.0):
+            raise ValueError(f"cloth modulus must be a positive number of pascals, got {modulus!r}")
+        if damping_time is not None and not (np.isfinite(damping_time) and damping_time >= 0.0):
+            raise ValueError(f"cloth relaxation time must be a non-negative number of seconds, got {damping_time!r}")
+        k = element_stiffness(COMPRESSIVE_MODULUS if modulus is None else modulus, self.thickness)
+        model.jnt_stiffness[self.joints] = k
+        model.dof_damping[self.dof_index] = k * (RELAXATION_TIME if damping_time is None else damping_time)

@@ -1,146 +1,125 @@
-"""Bathing with the ground-truth estimate: sweeps of the washcloth's stiffness and the wipe threshold.
+"""Where bathing breaks with a perfect estimate: the washcloth sweeps of experiments/sweeps/ in one report.
 
-    python experiments/bathing_sweeps.py [--participants participant1,participant4] [--out DIR]
+Reads the sweep.json of each bathing sweep (run with `python -m capsim.sweep SPEC --out
+SWEEPS/NAME`, as `bash experiments/reproduce.sh` does) and writes bathing_sweeps.json,
+bathing_sweeps.md (per cloth value and scenario: success, force, the sensor's height, and the
+fraction of the visible powder that each wipe threshold of `capsim.powder.THRESHOLDS` removes)
+and bathing_sweeps.png (fraction removed against the threshold, one line per cloth value) into
+--out. The wipe rule is passive, so every trial reports all thresholds at once.
 
-For each compressive modulus in MODULI (the default 2.5 kPa of capsim.washcloth and 0.5x, 2x,
-4x) and each participant, one ground-truth trial of bathing-leg and bathing-arm runs through
-`capsim.trial.run_trial` (the world and the paper's controller unchanged, only the cloth's
-joint stiffness and damping rescaled with `Washcloth.configure`). The wipe rule is passive (it
-never touches the physics), so every trial also gives the fraction of powder that any other
-threshold would have removed (`Powder.fraction_removed_at`): the threshold sweep costs nothing
-extra. Writes DIR/sweeps.json, DIR/sweeps.md and DIR/sweeps.png (default
-experiments/results/bathing_sweeps/).
+Beside the measurements it states the bound the setpoint itself puts on the pressure: with the
+sensor exactly at the paper's y_desired p_z = 1 cm over the crown of the limb, a cloth of
+thickness t and modulus E is compressed by t - 1 cm and presses E (t - 1 cm) / t at most
+(`setpoint_pressure`).
+
+    python experiments/bathing_sweeps.py [--sweeps runs/sweeps] [--out experiments/results]
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
 import argparse
 import json
-import time
+import sys
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from capsim import evaluate, powder as powders, scene as scenes, washcloth
-from capsim.policy import GroundTruth
-from capsim.sensor import Sensor
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-MODULI = (1.25e3, 2.5e3, 5.0e3, 10.0e3)
-"""Compressive moduli (Pa) swept; 2.5 kPa is the sourced default."""
-THRESHOLDS = (0.0, 100.0, 200.0, 333.0, 500.0, 667.0, 1000.0, 1333.0)
-"""Wipe thresholds (Pa) evaluated on every trial's history; 667 Pa (5 mmHg) is the default."""
-SCENARIOS = ("bathing-leg", "bathing-arm")
-OUT = Path(__file__).resolve().parent / "results" / "bathing_sweeps"
+from capsim import fileio, powder, washcloth  # noqa: E402
+from capsim.policy import BATHING_TARGET  # noqa: E402
 
-
-def run(modulus: float, scenario: str, participant: str) -> dict:
-    """One ground-truth trial with the cloth at `modulus`; its metrics and the threshold curve."""
-    made: list[powders.Powder] = []
-    build = scenes.build_scene
-
-    def build_with_cloth(*args, **kwargs):
-        built = build(*args, **kwargs)
-        washcloth.Washcloth(built.model).configure(modulus=modulus)
-        return built
-
-    class Recorded(powders.Powder):
-        def __init__(self, scene, **kwargs):
-            super().__init__(scene, **kwargs)
-            made.append(self)
-
-    scenes.build_scene, evaluate.Powder = build_with_cloth, Recorded
-    try:
-        result = evaluate.run_trial(evaluate.SCENARIOS[scenario], participant, 0, GroundTruth(),
-                                    sensor=Sensor(cover="wet_cloth"))
-    finally:
-        scenes.build_scene, evaluate.Powder = build, powders.Powder
-    powder = made[-1]
-    metrics = result["metrics"]
-    pressures = np.array([p for p, _ in powder.history])  # (ticks, particles)
-    return {
-        "modulus_pa": modulus,
-        "scenario": scenario,
-        "participant": participant,
-        "success": bool(metrics["success"]),
-        "stop": metrics["stop"],
-        "mean_force_n": metrics["mean_force_n"],
-        "max_force_n": metrics["max_force_n"],
-        "mean_height_cm": metrics["mean_height_cm"],
-        "particles": len(powder),
-        "fraction_removed": powder.fraction_removed,
-        "fraction_removed_at_pa": {str(t): powder.fraction_removed_at(t) for t in THRESHOLDS},
-        "median_peak_pressure_pa": float(np.median(pressures.max(axis=0))) if len(pressures) else 0.0,
-        "wall_s": metrics["wall_s"],
-    }
+SWEEPS = {
+    "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),
+    "bathing_cloth_modulus": ("cloth_modulus", "compressive modulus (kPa)", 1e-3),
+}
+"""Sweep name -> (its axis, the axis label, the factor from SI to the label's unit)."""
 
 
-def write(rows: list[dict], out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sweeps.json").write_text(json.dumps({"moduli_pa": MODULI, "thresholds_pa": THRESHOLDS,
-                                                 "default_modulus_pa": washcloth.COMPRESSIVE_MODULUS,
-                                                 "default_threshold_pa": powders.MIN_PRESSURE, "trials": rows},
-                                                indent=1))
-    lines = [
-        "# Bathing, ground-truth estimate: washcloth stiffness x wipe threshold",
-        "",
-        f"One trial per cell (seed 0, trial 0). Default modulus {washcloth.COMPRESSIVE_MODULUS:.0f} Pa "
-        f"(element {washcloth.element_stiffness():.0f} N/m), default threshold {powders.MIN_PRESSURE:.0f} Pa "
-        "(5 mmHg). Fraction of visible powder removed; success = 1.0 at the default threshold and no force stop.",
-        "",
-        "| scenario | participant | modulus Pa | success | stop | mean F N | max F N | mean p_z cm | median peak p Pa | "
-        + " | ".join(f"removed @{t:.0f} Pa" for t in THRESHOLDS) + " |",
-        "|" + "---|" * (9 + len(THRESHOLDS)),
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['scenario']} | {r['participant']} | {r['modulus_pa']:.0f} | {'yes' if r['success'] else 'no'} | "
-            f"{r['stop']} | {r['mean_force_n']:.2f} | {r['max_force_n']:.2f} | {r['mean_height_cm']:.2f} | "
-            f"{r['median_peak_pressure_pa']:.0f} | "
-            + " | ".join(f"{r['fraction_removed_at_pa'][str(t)]:.2f}" for t in THRESHOLDS) + " |"
-        )
-    (out / "sweeps.md").write_text("\n".join(lines) + "\n")
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for ax, scenario in zip(axes, SCENARIOS):
-        for r in (r for r in rows if r["scenario"] == scenario):
-            ys = [r["fraction_removed_at_pa"][str(t)] for t in THRESHOLDS]
-            ax.plot(THRESHOLDS, ys, marker="o", label=f"{r['participant']}, E = {r['modulus_pa'] / 1e3:g} kPa")
-        ax.axvline(powders.MIN_PRESSURE, color="k", ls="--", lw=1)
-        ax.set_title(f"{scenario} (ground truth)")
-        ax.set_xlabel("wipe threshold (Pa); dashed: 5 mmHg default")
-    axes[0].set_ylabel("fraction of visible powder removed")
-    axes[1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "sweeps.png", dpi=120)
+def setpoint_pressure(thickness: float = washcloth.THICKNESS, modulus: float = washcloth.COMPRESSIVE_MODULUS) -> float:
+    """Largest mean pressure (Pa) of the linear cloth with the sensor exactly at y_desired's p_z."""
+    return modulus * max(thickness - float(BATHING_TARGET[1]), 0.0) / thickness
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--participants", default="participant1,participant4")
-    parser.add_argument("--moduli", default=",".join(f"{m:g}" for m in MODULI))
-    parser.add_argument("--out", type=Path, default=OUT)
-    ns = parser.parse_args()
+def _rows(sweep: dict, axis: str) -> list[dict]:
     rows = []
-    for modulus in (float(m) for m in ns.moduli.split(",")):
-        for participant in ns.participants.split(","):
-            for scenario in SCENARIOS:
-                started = time.perf_counter()
-                rows.append(run(modulus, scenario, participant))
-                r = rows[-1]
-                print(f"{scenario} {participant} E={modulus:.0f} Pa: removed {r['fraction_removed']:.3f} "
-                      f"(success {r['success']}), mean F {r['mean_force_n']:.2f} N, "
-                      f"{time.perf_counter() - started:.0f} s", flush=True)
-                write(rows, ns.out)
+    for cell in sweep["cells"]:
+        value = cell["params"][axis]
+        thickness = value if axis == "cloth_thickness" else washcloth.THICKNESS
+        modulus = value if axis == "cloth_modulus" else washcloth.COMPRESSIVE_MODULUS
+        for scenario, r in cell["scenarios"].items():
+            rows.append({"value": value, "scenario": scenario, "successes": r["successes"], "trials": r["trials"],
+                         "force_stops": r["force_stops"], "mean_force_n": r["mean_force_n"],
+                         "max_force_n": r["max_force_n"], "mean_height_cm": r["mean_height_cm"],
+                         "removed_at_pa": r["powder_removed_at_pa"],
+                         "setpoint_pressure_pa": setpoint_pressure(thickness, modulus)})
+    return sorted(rows, key=lambda r: (r["scenario"], r["value"]))
+
+
+def _table(rows: list[dict], label: str, scale: float) -> list[str]:
+    thresholds = list(rows[0]["removed_at_pa"])
+    lines = [f"| {label} | scenario | success | force stops | mean / max force N | mean p_z cm | setpoint bound Pa | "
+             + " | ".join(f"removed @{t} Pa" for t in thresholds) + " |",
+             "|" + "---|" * (7 + len(thresholds))]
+    for r in rows:
+        lines.append(f"| {r['value'] * scale:g} | {r['scenario']} | {r['successes']}/{r['trials']} | {r['force_stops']} | "
+                     f"{r['mean_force_n']:.2f} / {r['max_force_n']:.2f} | {r['mean_height_cm']:.2f} | "
+                     f"{r['setpoint_pressure_pa']:.0f} | " + " | ".join(f"{r['removed_at_pa'][t]:.2f}" for t in thresholds)
+                     + " |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweeps", type=Path, default=Path("runs/sweeps"), help="folder of the sweep outputs")
+    parser.add_argument("--out", type=Path, default=Path("experiments/results"))
+    args = parser.parse_args(argv)
+
+    report = {"default_wipe_pressure_pa": powder.MIN_PRESSURE,
+              "default_setpoint_pressure_pa": setpoint_pressure(), "sweeps": {}}
+    md = ["# Bathing sweeps (ground-truth estimate)", "",
+          f"Each sweep varies one washcloth parameter with the rest at its default (thickness "
+          f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.washcloth), "
+          "1 trial per participant and value. Success needs every visible particle wiped at the default threshold "
+          f"({powder.MIN_PRESSURE:.0f} Pa, 5 mmHg); the 'removed @' columns are the mean fraction the same trials "
+          "remove under each threshold. 'setpoint bound' is E (t - 1 cm) / t, the most the cloth presses with the "
+          "sensor exactly at the paper's p_z = 1 cm.", ""]
+    for name, (axis, label, scale) in SWEEPS.items():
+        path = args.sweeps / name / "sweep.json"
+        if not path.exists():
+            print(f"{name}: not run ({path} missing)", file=sys.stderr)
+            continue
+        rows = _rows(json.loads(path.read_text()), axis)
+        report["sweeps"][name] = {"axis": axis, "rows": rows}
+        md += [f"## {name}", "", *_table(rows, label, scale), ""]
+    if not report["sweeps"]:
+        print("no sweep found", file=sys.stderr)
+        return 2
+
+    names = list(report["sweeps"])
+    scenarios = sorted({r["scenario"] for n in names for r in report["sweeps"][n]["rows"]})
+    figure, axes = plt.subplots(len(names), len(scenarios), figsize=(4.6 * len(scenarios), 3.4 * len(names)),
+                                squeeze=False)
+    for row_axes, name in zip(axes, names):
+        axis, label, scale = SWEEPS[name]
+        for ax, scenario in zip(row_axes, scenarios):
+            for r in (r for r in report["sweeps"][name]["rows"] if r["scenario"] == scenario):
+                thresholds = [float(t) for t in r["removed_at_pa"]]
+                ax.plot(thresholds, list(r["removed_at_pa"].values()), marker="o", label=f"{r['value'] * scale:g}")
+            ax.axvline(powder.MIN_PRESSURE, color="k", linestyle="--", linewidth=0.8)
+            ax.set(title=f"{scenario}: {label}", xlabel="wipe threshold (Pa)", ylabel="fraction of powder removed",
+                   ylim=(-0.05, 1.05))
+            ax.legend(fontsize=7, title=label, title_fontsize=7)
+    figure.tight_layout()
+    args.out.mkdir(parents=True, exist_ok=True)
+    fileio.atomic_write_with(args.out / "bathing_sweeps.png", lambda handle: figure.savefig(handle, format="png", dpi=110))
+    plt.close(figure)
+    fileio.atomic_write_json(args.out / "bathing_sweeps.json", report)
+    fileio.atomic_write_text(args.out / "bathing_sweeps.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -9,7 +9,7 @@ import torch
 
 from capsim import evaluate, fastpath, resources, scene as scenes
 from capsim.meshing import capsule_sdf
-from capsim.powder import BURIED_DEPTH, SPACING, Powder
+from capsim.powder import BURIED_DEPTH, SPACING, THRESHOLDS, Powder
 from capsim.policy import GroundTruth
 from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
 from capsim.readout import ReadoutConfig
@@ -123,6 +123,10 @@ def test_bathing_traverses_the_leg_pressing_the_cloth_with_a_stand_in_sensor():
     assert 0 <= metrics["powder_remaining"] <= metrics["powder_particles"]
     removed = 1.0 - metrics["powder_remaining"] / metrics["powder_particles"]
     assert metrics["powder_fraction_removed"] == pytest.approx(removed)
+    # The passive threshold curve: a higher threshold never removes more, 0 Pa is the cloth's reach.
+    curve = [metrics["powder_removed_at_pa"][f"{p:g}"] for p in THRESHOLDS]
+    assert all(a >= b for a, b in zip(curve, curve[1:]))
+    assert curve[THRESHOLDS.index(667.0)] <= metrics["powder_fraction_removed"] + 1e-12
 
 
 def test_ground_truth_rounds_the_90_degree_elbow_of_the_bathing_arm():

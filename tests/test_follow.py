@@ -125,6 +125,18 @@ def test_within_lead_keeps_the_target_near_the_measured_pose():
     np.testing.assert_allclose(relative[:3, :3].T @ relative[:3, :3], np.eye(3), atol=1e-12)
 
 
+def test_a_contact_task_lets_the_target_press_into_the_limb():
+    measured = scene.surface_pose(np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.1, 0.04]), 0.3, 0.05, 1.0)
+    pressing, lifting = np.eye(4), np.eye(4)
+    pressing[:3, 3] = [0.0, 0.0, -0.04]  # 4 cm into the limb along the sensor normal
+    lifting[:3, 3] = [0.0, 0.0, 0.04]
+    for limit, expected in ((follow.MAX_LEAD, -follow.MAX_LEAD), (np.inf, -0.04)):
+        relative = np.linalg.solve(measured, follow.within_lead(measured @ pressing, measured, limit))
+        assert relative[2, 3] == pytest.approx(expected)
+        relative = np.linalg.solve(measured, follow.within_lead(measured @ lifting, measured, limit))
+        assert relative[2, 3] == pytest.approx(follow.MAX_LEAD)  # away from the limb the band holds
+
+
 def test_loop_options_by_name():
     assert policies.LoopOptions.without("rate_filter") == policies.LoopOptions(rate_filter=False)
     with pytest.raises(ValueError, match="unknown loop option"):

@@ -92,6 +92,7 @@ def test_a_cloth_lifted_off_the_skin_does_not_wipe(bathing):
         powder.update(bathing)
         cloth.pose[:3, 3] += 0.01 * pose[:3, 0]
     assert powder.remaining == len(powder)
+    assert powder.fraction_removed_at(0.0) == 0.0  # even a 0 Pa rule needs the cloth on the particle
 
 
 def test_the_rule_rejects_nonsense(bathing):

@@ -91,3 +91,33 @@ def test_configure_changes_the_stiffness():
     cloth.configure(modulus=5e3, damping_time=0.1)
     assert model.jnt_stiffness[cloth.joints] == pytest.approx(washcloth.element_stiffness(5e3))
     assert model.dof_damping[cloth.dof_index] == pytest.approx(washcloth.element_stiffness(5e3) * 0.1)
+
+
+def test_configure_changes_the_thickness_and_what_follows_from_it():
+    model, data = _tool_over_a_block()
+    cloth = washcloth.Washcloth(model)
+    cloth.configure(thickness=0.016)
+    assert cloth.thickness == pytest.approx(0.016)
+    assert model.jnt_stiffness[cloth.joints] == pytest.approx(washcloth.element_stiffness(thickness=0.016))
+    np.testing.assert_allclose(model.jnt_range[cloth.joints, 1], 0.008)  # the stop at half the thickness
+    # The thicker cloth reaches 4 mm further down: a block 2 mm into the 16 mm cloth compresses it 2 mm.
+    data.mocap_pos[0] = [0.13, 0.0, FACE_Z - 0.016 + 0.002 - 0.01]
+    for _ in range(1500):
+        mujoco.mj_step(model, data)
+    np.testing.assert_allclose(cloth.compressions(data), 0.002, rtol=0.02)
+    for bad in (0.0, -0.01, np.nan, washcloth.MAX_THICKNESS + 0.001):
+        with pytest.raises(ValueError, match="thickness"):
+            cloth.configure(thickness=bad)
+    with pytest.raises(ValueError, match="modulus"):
+        cloth.configure(modulus=-1.0)
+
+
+def test_rest_on_limb_lays_the_cloth_on_the_skin():
+    model, data = _tool_over_a_block()
+    cloth = washcloth.Washcloth(model)
+    data.mocap_pos[0] = [0.13, 0.0, FACE_Z - washcloth.THICKNESS + 0.003 - 0.01]  # 3 mm into the cloth
+    cloth.rest_on_limb(data)
+    np.testing.assert_allclose(cloth.compressions(data), 0.003, atol=2e-5)
+    data.mocap_pos[0, 2] += 0.01  # deeper than the stop: held at the stop
+    cloth.rest_on_limb(data)
+    np.testing.assert_allclose(cloth.compressions(data), washcloth.MAX_COMPRESSION)
