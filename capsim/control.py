@@ -10,6 +10,7 @@ the period; the physics runs at the model's own step in between (2 ms, 500 Hz), 
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 
 import mink
@@ -65,10 +66,13 @@ class ForceMonitor:
 
     def check(self, force: np.ndarray, time: float) -> bool:
         """Take one force reading (3,) in N at `time` (s); returns whether the monitor has tripped."""
-        force = np.asarray(force, dtype=float)
-        if force.shape != (3,) or not np.all(np.isfinite(force)):
+        if np.shape(force) != (3,):
             raise ValueError(f"a force reading is 3 finite numbers in newtons, got {force!r}")
-        magnitude = float(np.linalg.norm(force))
+        fx, fy, fz = (float(f) for f in force)
+        magnitude = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if not math.isfinite(magnitude):
+            raise ValueError(f"a force reading is 3 finite numbers in newtons, got {force!r}")
+        self.magnitude = magnitude
         self.peak = max(self.peak, magnitude)
         predicted = magnitude
         self._history.append((magnitude, float(time)))
@@ -95,6 +99,8 @@ class ForceMonitor:
         self.trip_time: float | None = None
         self.message: str | None = None
         self._history: deque[tuple[float, float]] = deque()
+        self.magnitude = 0.0
+        """The last force magnitude (N) read."""
         self.peak = 0.0
         """Largest force magnitude (N) read since the last reset (every physics step)."""
 
@@ -229,7 +235,7 @@ class Controller:
             if self.monitor.check(force, self.scene.time) and not halted:
                 self._halt()
             if self.retreat:
-                self._yield(force, timestep)
+                self._yield(force, self.monitor.magnitude, timestep)
 
     def _control_tick(self) -> None:
         if self.halted:
@@ -261,23 +267,23 @@ class Controller:
             self._ramp_from = self._ramp_to.copy()
         self.scene.data.ctrl[:] = self._ramp_to
 
-    def _yield(self, force: np.ndarray, timestep: float) -> None:
-        """One physics step of the compliant yield and retreat (class docstring)."""
+    def _yield(self, force: np.ndarray, magnitude: float, timestep: float) -> None:
+        """One physics step of the compliant yield and retreat (class docstring), for the force
+        (3,, F/T axes) of magnitude `magnitude` (N)."""
+        low, high = (f * self.monitor.threshold for f in (RETREAT_FORCE if self.halted else YIELD_FORCE))
+        if magnitude <= low:  # no yield: the targets stay
+            return
         scene = self.scene
         rotation = scene.data.site_xmat[self._ft_site].reshape(3, 3)
         push = rotation @ force  # F/T axes -> world: what the environment exerts on the tool
-        magnitude = float(np.linalg.norm(push))
-        low, high = (f * self.monitor.threshold for f in (RETREAT_FORCE if self.halted else YIELD_FORCE))
-        speed = RETREAT_SPEED * float(np.clip((magnitude - low) / (high - low), 0.0, 1.0))
-        velocity = np.zeros(len(self._dofs))
-        if speed > 0.0:
-            jacobian = np.zeros((3, scene.model.nv))
-            mujoco.mj_jacSite(scene.model, scene.data, jacobian, None, self._site)
-            j = jacobian[:, self._dofs]
-            away = push / magnitude
-            normal = scene.data.site_xmat[self._site].reshape(3, 3)[:, 2]  # away from the limb under the pad
-            away = normal if away @ normal > 0 else away
-            velocity = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), away * speed)
+        speed = RETREAT_SPEED * min((magnitude - low) / (high - low), 1.0)
+        jacobian = np.zeros((3, scene.model.nv))
+        mujoco.mj_jacSite(scene.model, scene.data, jacobian, None, self._site)
+        j = jacobian[:, self._dofs]
+        away = push / magnitude
+        normal = scene.data.site_xmat[self._site].reshape(3, 3)[:, 2]  # away from the limb under the pad
+        away = normal if away @ normal > 0 else away
+        velocity = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), away * speed)
         step = velocity * timestep
         self._ramp_from = self._ramp_from + step
         self._ramp_to = self._ramp_to + step

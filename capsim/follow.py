@@ -55,6 +55,7 @@ skin).
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -113,10 +114,12 @@ def within_lead(target: np.ndarray, measured: np.ndarray, press_limit: float = M
     """`target` (4, 4) moved into the band around `measured` (4, 4): its offset in the measured
     frame clipped to MAX_LEAD per axis (to `press_limit` towards the limb, -z), its rotation from
     it to MAX_LEAD_ANGLE."""
-    relative = np.linalg.solve(measured, target)
-    rotation = Rotation.from_matrix(relative[:3, :3]).as_rotvec()
-    angle = np.linalg.norm(rotation)
+    relative = np.eye(4)
+    relative[:3, :3] = measured[:3, :3].T @ target[:3, :3]
+    relative[:3, 3] = measured[:3, :3].T @ (target[:3, 3] - measured[:3, 3])
+    angle = math.acos(min(max(0.5 * (np.trace(relative[:3, :3]) - 1.0), -1.0), 1.0))
     if angle > MAX_LEAD_ANGLE:
+        rotation = Rotation.from_matrix(relative[:3, :3]).as_rotvec()
         relative[:3, :3] = Rotation.from_rotvec(rotation * (MAX_LEAD_ANGLE / angle)).as_matrix()
     relative[:3, 3] = np.clip(relative[:3, 3], [-MAX_LEAD, -MAX_LEAD, -press_limit], MAX_LEAD)
     return measured @ relative
@@ -225,6 +228,8 @@ class Follower:
         self._retreat_from: np.ndarray | None = None
         self._retreat_ticks = 0
         self._halted_ticks = 0
+        self._label_time: float | None = None
+        self._label = np.zeros(4)
 
     @property
     def detection(self) -> Detection | None:
@@ -240,8 +245,10 @@ class Follower:
         return np.array(self.counts[-WINDOW:])
 
     def label(self) -> np.ndarray:
-        """The true label of the sensor now."""
-        return self.scene.label()
+        """The true label of the sensor now (computed once per scene time)."""
+        if self._label_time != self.scene.time:
+            self._label, self._label_time = self.scene.label(), self.scene.time
+        return self._label.copy()
 
     def progress(self) -> float:
         """Distance (m) of the sensor along the limb's traversal."""

@@ -167,7 +167,9 @@ class SensorMonitor:
             return
         if self._previous is not None:
             step = row - self._previous
-            common = float(np.median(step))
+            ordered = np.sort(step)
+            middle = len(ordered) // 2
+            common = float(ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle]))
             alone = np.abs(step - common)
             if abs(common) > cfg.max_common_step:
                 self._trip(t, "rate", None, f"all electrodes jumped by {common:+.0f} counts in one frame")

@@ -159,6 +159,9 @@ class Scene:
         """None, or a function of the scene time returning a world displacement (3,) of the whole
         limb added to the script (`capsim.faults.Jerk.offset`: a sudden motion of the person)."""
         self._tool_weight = model.body_subtreemass[self._tool_body] * -model.opt.gravity
+        force_address = model.sensor("ft_force").adr[0]
+        self._ft_force_slice = slice(force_address, force_address + 3)
+        self._site_ids: dict[str, int] = {}
         # Validates limb_root once; the hot path below applies it directly.
         self._rest_capsules = human.transform_capsules(human.limb_capsules(person, pose), limb_root)
         self.set_time(0.0)
@@ -200,10 +203,14 @@ class Scene:
         mujoco.mj_forward(self.model, self.data)
 
     def step(self, n: int = 1) -> None:
-        """Advance the physics by n steps, moving the limb along its script."""
+        """Advance the physics by n steps, moving the limb along its script (a still limb: all n
+        in one MuJoCo call)."""
+        if not (self._moving or self.limb_offset is not None):
+            if n > 0:
+                mujoco.mj_step(self.model, self.data, nstep=n)
+            return
         for _ in range(n):
-            if self._moving or self.limb_offset is not None:
-                self._place_limb(self.data.time + self.model.opt.timestep)
+            self._place_limb(self.data.time + self.model.opt.timestep)
             mujoco.mj_step(self.model, self.data)
 
     # The robot.
@@ -223,10 +230,12 @@ class Scene:
 
     def site_pose(self, name: str) -> np.ndarray:
         """World <- site transform (4x4) of a named site."""
-        site = self.model.site(name)
+        site = self._site_ids.get(name)
+        if site is None:
+            site = self._site_ids[name] = self.model.site(name).id
         pose = np.eye(4)
-        pose[:3, :3] = self.data.site_xmat[site.id].reshape(3, 3)
-        pose[:3, 3] = self.data.site_xpos[site.id]
+        pose[:3, :3] = self.data.site_xmat[site].reshape(3, 3)
+        pose[:3, 3] = self.data.site_xpos[site]
         return pose
 
     def sensor_pose(self) -> np.ndarray:
@@ -249,7 +258,7 @@ class Scene:
         as on a tared sensor with a known payload; a push up on the sensing face reads +z.
         """
         rotation = self.data.site_xmat[self._ft_site].reshape(3, 3)
-        return rotation.T @ self._tool_weight - self.data.sensor("ft_force").data
+        return rotation.T @ self._tool_weight - self.data.sensordata[self._ft_force_slice]
 
     def ft_torque(self) -> np.ndarray:
         """Torque (3,) in N m that the environment exerts on the tool about the F/T site, F/T axes.

@@ -1,17 +1,21 @@
-"""Speed of the closed-loop trials: real-time factor of one trial with and without recording, and
-the wall time of the paper's whole table (5 scenarios x 8 trials).
+"""Speed of the closed-loop trials: a trial's wall time against MuJoCo stepping the same scene for
+the same simulated time (the ratio issue 15 asks to bring to <= 2), the real-time factor with and
+without recording, where a trial's time goes, and the wall time of the paper's whole table.
 
 A trial is `capsim.trial.run_trial` for participant1, trial 0. The estimator is an untrained
 network of the paper's size (300 -> 4 x 400 -> 4) evaluated on every window, so that its cost is
 counted, while the trial follows the scene's true label (an untrained network's output would end
 the trial early). The bathing scenarios use the wet-cloth sensor model if its fitted fast path
-exists and the gown model in its place otherwise (the same cost; recorded in the JSON). Like the
-command, it runs with one BLAS and one torch thread (OPENBLAS_NUM_THREADS, unless set): on a
-2-core machine OpenBLAS threads made a trial about 3x slower. The machine
-is shared, so every timing is the fastest of --repeats runs (all are kept), and the process's CPU
-time is reported beside the wall time (the real-time factor per CPU second does not depend on
-what else runs). The table's wall time is the fastest trial of each scenario times 8, in one
-process.
+exists and the gown model in its place otherwise (the same cost; recorded in the JSON).
+Physics only: the same scene built the same way (the washcloth laid on the skin for bathing), the
+arm holding its start, `Scene.step` for as many physics steps as the trial took (a still limb in
+one MuJoCo call, a moving one placed every step): no sensing, estimation, IK or force monitor.
+The breakdown is one cProfile run of dressing-static, cumulative seconds of the loop's parts.
+Like the command, it runs with one BLAS and one torch thread (OPENBLAS_NUM_THREADS, unless set):
+on a 2-core machine OpenBLAS threads made a trial about 3x slower. The machine is shared, so
+every timing is the fastest of --repeats runs (all are kept), and the process's CPU time is
+reported beside the wall time. The table's wall time is the fastest trial of each scenario times
+8, in one process.
 
     python experiments/bench_evaluate.py [--repeats 3] [--out experiments/results/bench_evaluate.json]
 """
@@ -23,7 +27,9 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as `python -m capsim.evaluate` runs; set before numpy loads
 
 import argparse
+import cProfile
 import platform
+import pstats
 import tempfile
 import time
 from pathlib import Path
@@ -31,12 +37,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from capsim import evaluate, fileio
+from capsim import evaluate, fileio, human, scene as scenes, washcloth
+from capsim.trial import trial_seed
 from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
 from capsim.constants import WINDOW
 from capsim.sensor import Sensor
 
-TARGET_REAL_TIME_FACTOR = 20.0
+TARGET_RATIO = 2.0
+"""Issue 15: a trial's wall time at most twice that of its physics alone."""
+BREAKDOWN = {
+    "physics (mj_step)": "<built-in method mujoco._functions.mj_step>",
+    "IK (mink, 10 Hz)": "control.py:_control_tick",
+    "force monitor": "control.py:check",
+    "F/T reading": "scene.py:ft_force",
+    "sensor model (fast path)": "sensor.py:capacitance",
+    "sensor-fault monitor": "monitor.py:frames",
+    "estimator (network)": "estimator.py:predict",
+    "true label": "scene.py:label",
+    "sleeve rule": "trial.py:update",
+}
+"""Parts of a trial's time: label -> the profiled function (file:function)."""
 
 
 class NetworkCost:
@@ -79,6 +99,40 @@ def _trial(name: str, repeats: int, record: Path | None = None) -> dict:
             "recording_mb": record.stat().st_size / 1e6 if record is not None else None}
 
 
+def _physics_only(name: str, steps: int, repeats: int) -> dict:
+    """Wall time of MuJoCo alone stepping the scenario's scene `steps` times (module docstring)."""
+    scenario = evaluate.SCENARIOS[name]
+    walls = []
+    for _ in range(repeats):
+        motion = None if scenario.motion == "static" else human.Motion(
+            scenario.motion, seed=trial_seed(0, name, "participant1", 0))
+        scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.start_height)
+        if scenario.task == "bathing":
+            washcloth.Washcloth(scene.model, scene.limb_geom_names).rest_on_limb(scene.data)
+        started = time.perf_counter()
+        scene.step(steps)
+        walls.append(time.perf_counter() - started)
+    return {"steps": steps, "wall_s": min(walls), "wall_s_all": walls}
+
+
+def _breakdown() -> dict:
+    """Cumulative seconds of each part of one dressing-static trial (BREAKDOWN), and the total."""
+    scenario = evaluate.SCENARIOS["dressing-static"]
+    sensor, _ = _sensor(scenario.cover)
+    profile = cProfile.Profile()
+    profile.enable()
+    evaluate.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
+    profile.disable()
+    stats = pstats.Stats(profile).stats
+    seconds = {}
+    for (file, _, function), (_, _, _, cumulative, _) in stats.items():
+        key = function if file == "~" else f"{Path(file).name}:{function}"
+        seconds[key] = seconds.get(key, 0.0) + cumulative
+    total = max(cumulative for (_, _, _, cumulative, _) in stats.values())
+    parts = {label: seconds.get(key, 0.0) for label, key in BREAKDOWN.items()}
+    return {"total_s": total, "parts_s": parts, "note": "cProfile (which slows Python down): read the shares"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="runs per timing; the fastest counts")
@@ -90,12 +144,19 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         recorded = _trial("dressing-static", args.repeats, Path(folder) / "trial.rrd")
     per_scenario = [plain] + [_trial(name, args.repeats) for name in list(evaluate.SCENARIOS)[1:]]
+    timestep = scenes.TIMESTEP
+    for row in per_scenario:
+        physics = _physics_only(row["scenario"], round(row["simulated_s"] / timestep), args.repeats)
+        row.update(physics_only_wall_s=physics["wall_s"], physics_only_wall_s_all=physics["wall_s_all"],
+                   physics_steps=physics["steps"], physics_real_time_factor=row["simulated_s"] / physics["wall_s"],
+                   ratio_to_physics=row["wall_s"] / physics["wall_s"])
     table_wall = 8 * sum(t["wall_s"] for t in per_scenario)
     results = {
         "trial": {"without_recording": plain, "with_recording": recorded},
-        "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
-        "meets_target": plain["real_time_factor"] >= TARGET_REAL_TIME_FACTOR,
+        "target_ratio_to_physics": TARGET_RATIO,
+        "meets_target": {t["scenario"]: t["ratio_to_physics"] <= TARGET_RATIO for t in per_scenario},
         "per_scenario": per_scenario,
+        "breakdown_dressing_static": _breakdown(),
         "table": {"trials": 40, "wall_s_extrapolated": table_wall,
                   "how": "8 x the fastest trial of each scenario, one process"},
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
@@ -104,10 +165,15 @@ def main() -> None:
                     "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS")},
     }
     fileio.atomic_write_json(args.out, results)
-    print(f"one trial: {plain['real_time_factor']:.1f}x real time without recording "
-          f"({plain['real_time_factor_per_cpu_s']:.1f}x per CPU second), {recorded['real_time_factor']:.1f}x with "
-          f"({recorded['real_time_factor_per_cpu_s']:.1f}x) (target {TARGET_REAL_TIME_FACTOR:.0f}x); "
-          f"whole table (40 trials) ~{table_wall / 60:.1f} min in one process")
+    for t in per_scenario:
+        print(f"{t['scenario']}: trial {t['wall_s']:.2f} s, physics only {t['physics_only_wall_s']:.2f} s "
+              f"({t['physics_steps']} steps): ratio {t['ratio_to_physics']:.1f} (target <= {TARGET_RATIO:g}); "
+              f"{t['real_time_factor']:.1f}x real time (physics alone {t['physics_real_time_factor']:.0f}x)")
+    print(f"recording: {recorded['real_time_factor']:.1f}x real time; whole table (40 trials) ~{table_wall / 60:.1f} min "
+          "in one process")
+    breakdown = results["breakdown_dressing_static"]
+    print(f"where dressing-static's {breakdown['total_s']:.2f} s go (cProfile): " + ", ".join(
+        f"{label} {seconds:.2f}" for label, seconds in breakdown["parts_s"].items()))
 
 
 if __name__ == "__main__":
