@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -182,8 +182,10 @@ def _direction(elevation: float, heading: float = 0.0) -> np.ndarray:
     )
 
 
+@lru_cache(maxsize=128)
 def _rest_joints(person: Person, pose: str) -> np.ndarray:
-    """Joint points (4, 3) of the limb in `pose` before any motion, in the limb root frame."""
+    """Joint points (4, 3) of the limb in `pose` before any motion, in the limb root frame
+    (cached, read-only)."""
     lengths, _ = person.segments(pose_limb(pose))
     if pose == "collection_arm":
         elevations, headings = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
@@ -200,7 +202,9 @@ def _rest_joints(person: Person, pose: str) -> np.ndarray:
         shin_elevation = rise - BATHING_KNEE_BEND
         elevations, headings = (rise, shin_elevation, shin_elevation + FOOT_ELEVATION), (0.0, 0.0, 0.0)
     directions = np.array([_direction(e, h) for e, h in zip(elevations, headings)])
-    return np.vstack([np.zeros(3), np.cumsum(lengths[:, None] * directions, axis=0)])
+    joints = np.vstack([np.zeros(3), np.cumsum(lengths[:, None] * directions, axis=0)])
+    joints.flags.writeable = False
+    return joints
 
 
 MOTION_KINDS: tuple[str, ...] = ("static", "vertical", "lateral")
@@ -312,13 +316,17 @@ def _tilted(joints: np.ndarray, rise: float, amplitude: float) -> np.ndarray:
     return np.column_stack([c * x - s * z, y, s * x + c * z])
 
 
-def _swung(joints: np.ndarray, shift: float, bend: float, amplitude: float) -> np.ndarray:
+@lru_cache(maxsize=128)
+def _swing_reach(person: Person, pose: str) -> float:
+    """How far (m) from the root the hand centre stays, horizontally, at either end of the elbow swing."""
+    joints = _rest_joints(person, pose)
+    return min(math.hypot(*_end_centre(_rotate_about_z(joints, b, joints[1]))[:2]) for b in (-ELBOW_SWING, ELBOW_SWING))
+
+
+def _swung(joints: np.ndarray, shift: float, bend: float, amplitude: float, reach: float) -> np.ndarray:
     """The arm with the elbow bend changed by `bend`, turned about the root so that the end centre
-    moves sideways by `shift`."""
+    moves sideways by `shift`; `reach` is `_swing_reach` of the arm."""
     rest = _end_centre(joints)[1]
-    reach = min(
-        math.hypot(*_end_centre(_rotate_about_z(joints, b, joints[1]))[:2]) for b in (-ELBOW_SWING, ELBOW_SWING)
-    )
     if abs(rest) + amplitude > reach:
         raise ValueError(f"lateral motion of {amplitude} m is beyond the reach of this arm ({reach:.3f} m)")
     bent = joints.copy()
@@ -345,7 +353,7 @@ def limb_capsules(person: Person | str, pose: str, t: float = 0.0, motion: Motio
         if motion.kind == "vertical":
             joints = _tilted(joints, motion.amplitude * s, motion.amplitude)
         elif limb == "arm":
-            joints = _swung(joints, motion.amplitude * s, ELBOW_SWING * s, motion.amplitude)
+            joints = _swung(joints, motion.amplitude * s, ELBOW_SWING * s, motion.amplitude, _swing_reach(person, pose))
         else:
             raise ValueError(f"lateral motion is defined for arm poses only, not {pose!r}")
     _, radii = person.segments(limb)
