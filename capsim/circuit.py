@@ -8,6 +8,7 @@ The circuit's parameters come from a sensor (`capsim.sensor.Sensor`: `frequency`
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -75,27 +76,34 @@ def measure(sensor: "capsim.sensor.Sensor", network: np.ndarray, has_limb: bool,
     that is None). The reading is the in-phase charge per volt, Im(I) / omega, at the
     touch-sense frequency; in floating mode it includes the driven pin's own stray capacitance.
     """
+    # With Y = j omega N, every current below is j omega times the same expression in N, so
+    # the reading Im(I) / omega is the real part of that expression: the solve stays in N,
+    # real without a cloth.
     k = network.shape[-1]
-    omega = 2 * np.pi * sensor.frequency
-    y = 1j * omega * network.astype(complex)
-    nodes = list(range(k))
-    if has_limb and sensor.body_ground_capacitance is None:
-        nodes.remove(k - 1)  # an earthed limb is a fixed node at 0 V
-    elif has_limb:
-        y[..., k - 1, k - 1] += 1j * omega * sensor.body_ground_capacitance
-    electrodes = np.arange(N_ELECTRODES)
+    free = k - 1 if has_limb and sensor.body_ground_capacitance is None else k  # an earthed limb is at 0 V
+    n = (network + _loading(sensor, k, has_limb, mode))[..., :free, :free]
     if mode == "floating":
         # Every pin carries its stray; with no current into the floating nodes, the driven
         # electrode's current is 1 / Z_ii of the impedance matrix Z = Y^-1 of all free nodes.
-        y[..., electrodes, electrodes] += 1j * omega * np.array(sensor.stray_capacitance)
-        z = np.linalg.inv(y[..., nodes, :][..., :, nodes])
-        current = 1.0 / z[..., electrodes, electrodes]
-    else:
-        # Neighbours at 0 V: the electrodes' Schur complement over the free (limb) node.
-        y = y[..., nodes, :][..., :, nodes]
-        schur = y[..., :N_ELECTRODES, :N_ELECTRODES]
-        if len(nodes) > N_ELECTRODES:
-            free = slice(N_ELECTRODES, None)
-            schur = schur - y[..., :N_ELECTRODES, free] @ np.linalg.solve(y[..., free, free], y[..., free, :N_ELECTRODES])
-        current = schur[..., electrodes, electrodes]
-    return current.imag / omega
+        return (1.0 / np.diagonal(np.linalg.inv(n), axis1=-2, axis2=-1)[..., :N_ELECTRODES]).real
+    # Neighbours at 0 V: the electrodes' Schur complement over the free (limb) node.
+    schur = n[..., :N_ELECTRODES, :N_ELECTRODES]
+    if free > N_ELECTRODES:
+        rest = slice(N_ELECTRODES, None)
+        schur = schur - n[..., :N_ELECTRODES, rest] @ np.linalg.solve(n[..., rest, rest], n[..., rest, :N_ELECTRODES])
+    electrodes = np.arange(N_ELECTRODES)
+    return schur[..., electrodes, electrodes].real
+
+
+@lru_cache(maxsize=64)
+def _loading(sensor: "capsim.sensor.Sensor", k: int, has_limb: bool, mode: Mode) -> np.ndarray:
+    """What the circuit adds to the network's diagonal (K, K): the body's earth coupling on the
+    limb, and in floating mode the pin strays on the electrodes."""
+    loading = np.zeros(k)
+    if has_limb and sensor.body_ground_capacitance is not None:
+        loading[k - 1] = sensor.body_ground_capacitance
+    if mode == "floating":
+        loading[:N_ELECTRODES] = sensor.stray_capacitance
+    loading = np.diag(loading)
+    loading.flags.writeable = False
+    return loading

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -43,7 +44,7 @@ ASINH_SCALE = 1e-15
 
 
 def probe_points() -> np.ndarray:
-    """Probe points (P, 3), sensor frame: the plate plane and three layers below it.
+    """Probe points (P, 3), sensor frame: the plate plane, then three layers below it.
 
     The set is symmetric under x -> -x and y -> -y, so mirrored layouts map probes onto probes.
     """
@@ -70,28 +71,44 @@ def features(capsules: np.ndarray, cloth: Mapping | None = None) -> np.ndarray:
     """
     capsules = np.asarray(capsules, dtype=float)
     batch = capsules.shape[:-2]
-    flat = capsules.reshape(int(np.prod(batch)), *capsules.shape[-2:])  # (N, M, 7)
-    surface, t = capsule_distance_grid(_PROBES, flat)  # (N, M, P)
+    flat = capsules.reshape(math.prod(batch), *capsules.shape[-2:])  # (N, M, 7)
+    width = len(_PROBES) + 4 * _N_PLATE
+    out = np.empty((len(flat), width))
+    step = _block(_PROBES, flat)
+    for i in range(0, len(flat), step):
+        _limb_features(flat[i:i + step], out[i:i + step])
+    if cloth is not None:
+        out = np.concatenate([out, cloth_features(flat, cloth)], axis=-1)
+    return out.reshape(*batch, out.shape[-1])
+
+
+def _block(points: np.ndarray, capsules: np.ndarray) -> int:
+    """Limbs (N, M, 7) per block of their distances to `points` (P, 3): ~2^16 distances (the
+    working arrays stay in cache), in multiples of 32 limbs."""
+    return 32 * max(1, 2**11 // (len(points) * max(1, capsules.shape[1])))
+
+
+def _limb_features(capsules: np.ndarray, out: np.ndarray) -> None:
+    """`features` of limbs (N, M, 7), less the cloth's, into `out` (N, F)."""
+    n = len(capsules)
+    surface, t = (a.transpose(2, 1, 0) for a in capsule_distance_grid(_PROBES, capsules))  # (P, M, N)
     sdf = surface.min(axis=1)
     # The capsule nearest to each plate probe gives its direction and radius.
-    rows = np.arange(len(flat))[:, None]
-    nearest = np.argmin(surface[..., _PLATE_PROBES], axis=1)  # (N, plate probes)
-    start, axis = flat[rows, nearest, :3], flat[rows, nearest, 3:6] - flat[rows, nearest, :3]
-    offset = _PROBES[_PLATE_PROBES] - start - t[rows, nearest, _PLATE_PROBES[None, :]][..., None] * axis
-    direction = offset / np.maximum(np.linalg.norm(offset, axis=-1), 1e-12)[..., None]
-    local_radius = flat[rows, nearest, 6]
+    nearest = surface[:_N_PLATE].argmin(axis=1)  # (plate probes, N)
+    limbs = np.arange(n)
+    closest = capsules.transpose(2, 1, 0)[:, nearest, limbs]  # (7, plate probes, N)
+    along = t[_PLATE_INDEX, nearest, limbs]
+    start = closest[:3]
+    offset = _PLATE_PROBES_T - start - along * (closest[3:6] - start)  # (3, plate probes, N)
+    norm = np.sqrt(np.add.reduce(offset * offset, axis=0))
+    direction = offset / np.clip(norm, 1e-12, np.inf)
     # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
     # below it a probe may lie inside the limb, so a signed, log-like asinh.
-    parts = [
-        np.log(np.maximum(sdf[:, _ON_PLATE], 1e-4) / 0.01),
-        np.arcsinh(sdf[:, ~_ON_PLATE] / 0.01),
-        direction.reshape(len(flat), -1),
-        np.log(local_radius / 0.05),
-    ]
-    if cloth is not None:
-        parts.append(cloth_features(flat, cloth))
-    out = np.concatenate(parts, axis=-1)
-    return out.reshape(*batch, out.shape[-1])
+    p, q = len(_PROBES), len(_PROBES) + 3 * _N_PLATE
+    out[:, :_N_PLATE] = np.log(np.clip(sdf[:_N_PLATE], 1e-4, np.inf) / 0.01).T
+    out[:, _N_PLATE:p] = np.arcsinh(sdf[_N_PLATE:] / 0.01).T
+    out[:, p:q] = direction.transpose(2, 1, 0).reshape(n, -1)
+    out[:, q:] = np.log(closest[6] / 0.05).T
 
 
 def cloth_features(capsules: np.ndarray, cloth: Mapping) -> np.ndarray:
@@ -113,6 +130,8 @@ def cloth_features(capsules: np.ndarray, cloth: Mapping) -> np.ndarray:
     # The distance is 1-Lipschitz: a limb farther than CLOTH_RANGE + reach from every cover
     # point is farther than CLOTH_RANGE from every panel.
     near = np.flatnonzero(_surface_distance(mesh.cover_points, capsules).min(axis=1) <= CLOTH_RANGE + mesh.reach)
+    if len(near) == 0:
+        return out
     skin_gap = _surface_distance(mesh.centroids[mesh.by_quad], capsules[near])  # (n, panels), quad by quad
     keep, contact = layout.cloth_contact(skin_gap, np.ones(skin_gap.shape[-1]), thickness,
                                          float(cloth["cloth_contact_conductance"]))
@@ -128,7 +147,11 @@ CLOTH_RANGE = 0.04
 
 def _surface_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:
     """Signed distance (N, P) from points (P, 3) to the union of each limb's capsules (N, M, 7)."""
-    return capsule_distance_grid(points, capsules)[0].min(axis=1)
+    out = np.empty((len(capsules), len(points)))
+    step = _block(points, capsules)
+    for i in range(0, len(capsules), step):
+        out[i:i + step] = capsule_distance_grid(points, capsules[i:i + step])[0].min(axis=1)
+    return out
 
 
 @dataclass(frozen=True)
@@ -160,13 +183,23 @@ def _cloth_mesh(thickness: float, sheet_resistance: float, divisions: tuple[int,
 
 
 _PROBES = probe_points()
-_ON_PLATE = _PROBES[:, 2] == 0.0
-_PLATE_PROBES = np.flatnonzero(_ON_PLATE)
+_N_PLATE = int(np.count_nonzero(_PROBES[:, 2] == 0.0))  # the plate's probes come first
+_PLATE_PROBES_T = _PROBES[:_N_PLATE].T[:, :, None]  # (3, plate probes, 1)
+_PLATE_INDEX = np.arange(_N_PLATE)[:, None]
 
 
 @lru_cache(maxsize=None)
 def _upper(k: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(k)
+
+
+@lru_cache(maxsize=None)
+def _symmetric(k: int) -> np.ndarray:
+    """For every entry of a symmetric (K, K) matrix, row-major, its place in the upper triangle."""
+    place = np.zeros((k, k), dtype=int)
+    iu = _upper(k)
+    place[iu] = place[iu[::-1]] = np.arange(len(iu[0]))
+    return place.ravel()
 
 
 def encode(change: np.ndarray) -> np.ndarray:
@@ -183,17 +216,14 @@ def encode(change: np.ndarray) -> np.ndarray:
 
 def decode(targets: np.ndarray, k: int) -> np.ndarray:
     """Inverse of `encode`: symmetric (..., K, K) farads, complex when the targets hold two parts."""
-    iu = _upper(k)
+    n = k * (k + 1) // 2
     values = np.sinh(targets) * ASINH_SCALE
-    if targets.shape[-1] == 2 * len(iu[0]):
-        values = values[..., : len(iu[0])] + 1j * values[..., len(iu[0]):]
-    out = np.zeros((*targets.shape[:-1], k, k), dtype=values.dtype)
-    out[..., iu[0], iu[1]] = values
-    out[..., iu[1], iu[0]] = values
-    return out
+    if targets.shape[-1] == 2 * n:
+        values = values[..., :n] + 1j * values[..., n:]
+    return values[..., _symmetric(k)].reshape(*targets.shape[:-1], k, k)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Surrogate:
     """An ensemble of fitted MLPs, its standardisation, and the free-space network it adds to.
 
@@ -219,12 +249,16 @@ class Surrogate:
         cloth = np.iscomplexobj(self.free_space)  # the wet cloth's network is complex
         if cloth and self.fitted_with is None:
             raise ValueError("a wet-cloth surrogate needs the record of the cloth it was fitted with")
-        inputs = ((features(capsules, self.fitted_with if cloth else None) - self.input_mean) / self.input_std).astype(np.float32)
-        x = inputs.reshape(-1, inputs.shape[-1])
+        inputs = features(capsules, self.fitted_with if cloth else None)
+        inputs -= self.input_mean
+        inputs /= self.input_std
+        x = inputs.reshape(-1, inputs.shape[-1]).astype(np.float32)
         # All members at once: their first layers side by side, the rest as batched matmuls.
         # numpy has the lower call overhead for a few poses, torch the faster kernels for many.
-        y = self._mlp_torch(x) if len(x) > SMALL_BATCH else self._mlp_numpy(x)
-        return y.astype(float).reshape(*inputs.shape[:-1], -1) * self.output_std + self.output_mean
+        y = (self._mlp_torch(x) if len(x) > SMALL_BATCH else self._mlp_numpy(x)).astype(float)
+        y *= self.output_std
+        y += self.output_mean
+        return y.reshape(*inputs.shape[:-1], -1)
 
     def _mlp_numpy(self, x: np.ndarray) -> np.ndarray:
         (w0, b0), hidden, (wl, bl) = self._stacked_numpy
@@ -394,11 +428,14 @@ def check_fit(surrogate: Surrogate, sensor) -> None:
 
 
 def capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
-    """Fast per-electrode capacitance (..., 6), farads; see `capsim.sensor.Sensor.capacitance`."""
+    """Fast per-electrode capacitance (..., 6), farads, of capsules (..., M, 7) as
+    `capsim.sensor.Sensor.capacitance` checked them (finite, radii > 0); see there."""
     batch = capsules.shape[:-2]
-    flat = capsules.reshape(int(np.prod(batch)), *capsules.shape[-2:])
+    flat = capsules.reshape(math.prod(batch), *capsules.shape[-2:])
     if len(flat) == 0:
         return np.zeros((*batch, 6))
+    if len(flat) <= CHUNK:
+        return _capacitance(sensor, flat, mode).reshape(*batch, 6)
     parts = [_capacitance(sensor, flat[i:i + CHUNK], mode) for i in range(0, len(flat), CHUNK)]
     return np.concatenate(parts).reshape(*batch, 6)
 
@@ -422,14 +459,15 @@ def far_field(capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     was off by 1.6 counts, and by thousands at 1 km).
     """
     along, distance = capsule_distance(np.zeros(3), capsules)
-    nearest = capsules[..., :3] + along[..., None] * (capsules[..., 3:6] - capsules[..., :3])  # axis point nearest the origin
-    k = np.argmin(distance, axis=-1)
-    rows = np.arange(len(capsules))
-    d, towards = distance[rows, k], nearest[rows, k]
+    d = distance.min(axis=-1)
     far = d > FIT_RANGE
     if not far.any():
         return capsules, np.ones(len(capsules))
-    unit = towards[far] / np.linalg.norm(towards[far], axis=-1, keepdims=True)
+    k = np.argmin(distance[far], axis=-1)
+    rows = np.flatnonzero(far)
+    start, end = capsules[rows, k, :3], capsules[rows, k, 3:6]
+    towards = start + along[rows, k, None] * (end - start)  # the axis point nearest the origin
+    unit = towards / np.linalg.norm(towards, axis=-1, keepdims=True)
     shift = -(d[far] - FIT_RANGE)[:, None] * unit
     moved = capsules.copy()
     moved[far, :, :3] += shift[:, None, :]
@@ -439,17 +477,20 @@ def far_field(capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return moved, scale
 
 
+@lru_cache(maxsize=64)
+def _free_readings(surrogate: Surrogate, sensor, mode: str) -> np.ndarray:
+    """`sensor`'s readings (6,) in free space through `surrogate`'s network, once `check_fit` passes."""
+    check_fit(surrogate, sensor)
+    readings = measure(sensor, surrogate.free_space, False, mode)
+    readings.flags.writeable = False
+    return readings
+
+
 def _capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
     surrogate = shipped_surrogate(geometry_name(sensor.cover))
-    check_fit(surrogate, sensor)
-    batch = capsules.shape[:-2]
-    free = np.broadcast_to(measure(sensor, surrogate.free_space, False, mode), (*batch, 6))  # one solve
+    free = _free_readings(surrogate, sensor, mode)
     if capsules.shape[-2] == 0:
-        return free.copy()
-    if not np.all(np.isfinite(capsules)):
-        raise ValueError("limb capsules must be finite numbers of metres")
-    if np.any(capsules[..., 6] <= 0.0):
-        raise ValueError("limb capsule radii must be positive")
+        return np.tile(free, (len(capsules), 1))
     moved, scale = far_field(capsules)
     readings = measure(sensor, surrogate.maxwell(sensor.effective_capsules(moved)), True, mode)
     if not np.all(np.isfinite(readings)):

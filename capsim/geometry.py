@@ -67,7 +67,8 @@ def capsule_distance(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarr
     offset = points - start
     length_sq = np.maximum(np.sum(axis * axis, -1), 1e-300)
     along = np.clip(np.sum(offset * axis, -1) / length_sq, 0.0, 1.0)
-    return along, np.linalg.norm(offset - along[..., None] * axis, axis=-1) - radius
+    closest = offset - along[..., None] * axis
+    return along, np.sqrt(np.add.reduce(closest * closest, axis=-1)) - radius
 
 
 def capsule_distance_grid(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,19 +77,31 @@ def capsule_distance_grid(points: np.ndarray, capsules: np.ndarray) -> tuple[np.
 
     The dot products with the points are one matrix product, in double precision (squares of
     ~0.3 m coordinates are differenced down to millimetres), the rest is elementwise; the
-    result agrees with `capsule_distance` to ~1e-15 m.
+    result agrees with `capsule_distance` to ~1e-15 m. Both results are transposed views of
+    arrays laid out (P, M, N), so that every step runs along the limbs.
     """
     n, m = capsules.shape[:2]
-    flat = np.asarray(capsules, dtype=float).reshape(n * m, 7)
+    flat = np.asarray(capsules, dtype=float).transpose(1, 0, 2).reshape(m * n, 7)
     a, d = flat[:, :3], flat[:, 3:6] - flat[:, :3]
-    dots = np.concatenate([a, d]) @ points.T  # per capsule, its start and its axis . every point
-    a_dot_p, d_dot_p = dots[: n * m], dots[n * m:]
-    length_sq = np.maximum((d * d).sum(axis=1), 1e-30)[:, None]
-    rel_d = d_dot_p - (a * d).sum(axis=1)[:, None]  # (p - a) . d
-    rel_sq = (points**2).sum(axis=1) - 2 * a_dot_p + (a * a).sum(axis=1)[:, None]
-    t = np.clip(rel_d / length_sq, 0.0, 1.0)
-    dist = np.sqrt(np.maximum(rel_sq - t * (2 * rel_d - t * length_sq), 0.0)) - flat[:, 6:7]
-    return dist.reshape(n, m, len(points)), t.reshape(n, m, len(points))
+    dots = points @ np.concatenate([a, d]).T  # every point . each capsule's start and axis
+    a_dot_p, rel_d = dots[:, : n * m], dots[:, n * m:]
+    length_sq = np.maximum((d * d).sum(axis=1), 1e-30)
+    rel_d -= (a * d).sum(axis=1)  # (p - a) . d
+    a_dot_p *= 2
+    rel_sq = np.subtract((points**2).sum(axis=1)[:, None], a_dot_p, out=a_dot_p)
+    rel_sq += (a * a).sum(axis=1)  # |p - a|^2
+    t = np.divide(rel_d, length_sq)
+    np.clip(t, 0.0, 1.0, out=t)
+    rel_d *= 2
+    dist = np.multiply(t, length_sq)
+    np.subtract(rel_d, dist, out=dist)
+    dist *= t
+    np.subtract(rel_sq, dist, out=dist)
+    np.clip(dist, 0.0, np.inf, out=dist)
+    np.sqrt(dist, out=dist)
+    dist -= flat[:, 6]
+    shape = (len(points), m, n)
+    return dist.reshape(shape).transpose(2, 1, 0), t.reshape(shape).transpose(2, 1, 0)
 
 
 def limb_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:

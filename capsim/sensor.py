@@ -89,6 +89,7 @@ class Sensor:
     def __post_init__(self) -> None:
         if self.cover not in COVERS:
             raise ValueError(f"unknown cover {self.cover!r}; expected one of {COVERS}")
+        object.__setattr__(self, "stray_capacitance", tuple(float(c) for c in self.stray_capacitance))
         if len(self.stray_capacitance) != N_ELECTRODES or min(self.stray_capacitance) < 0:
             raise ValueError("stray_capacitance must be six non-negative values in farads")
         if self.body_ground_capacitance is not None and not self.body_ground_capacitance > 0:

@@ -229,3 +229,9 @@ def test_exact_constant_is_si():
     # And the solver answers in farads: a 10 cm sphere is 11.1 pF (4 pi eps0 R), not 11.1 or 1e-13.
     c = electrostatics.capacitance_matrix([meshing.sphere(0.1, 3)])[0, 0]
     assert c == pytest.approx(4 * np.pi * scipy.constants.epsilon_0 * 0.1, rel=5e-3)
+
+
+def test_strays_given_as_an_array_are_kept_as_a_tuple():
+    sensor = Sensor(stray_capacitance=np.full(6, 8e-12))
+    assert sensor.stray_capacitance == (8e-12,) * 6
+    assert hash(sensor) == hash(Sensor(stray_capacitance=(8e-12,) * 6))  # the fast path caches per sensor
