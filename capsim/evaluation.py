@@ -337,9 +337,9 @@ def summarise(trials: list[dict], names: Sequence[str]) -> dict:
         else:
             summary["powder_remaining"] = mean("powder_remaining")
             summary["powder_fraction_removed"] = mean("powder_fraction_removed")
-            summary["powder_removed_at_pa"] = {
-                key: float(np.mean([m["powder_removed_at_pa"][key] for m in metrics]))
-                for key in (metrics[0]["powder_removed_at_pa"] if metrics else ())}
+            for curve in ("powder_removed_at_pa", "powder_centre_removed_at_pa"):
+                summary[curve] = {key: float(np.mean([m[curve][key] for m in metrics]))
+                                  for key in (metrics[0][curve] if metrics else ())}
         out[name] = summary
     return out
 

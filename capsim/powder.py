@@ -55,7 +55,7 @@ from capsim import scene as scenes
 from capsim import washcloth
 from capsim.meshing import closest_on_segments
 
-__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "MIN_PRESSURE", "SEGMENTS", "SPACING", "THRESHOLDS", "WIPE_DISTANCE",
+__all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "CENTRE_HALF_WIDTH", "MIN_PRESSURE", "SEGMENTS", "SPACING", "THRESHOLDS", "WIPE_DISTANCE",
            "Powder"]
 
 SEGMENTS: dict[str, tuple[tuple[int, float, float], ...]] = {
@@ -72,6 +72,9 @@ MIN_PRESSURE = 5.0 * 133.322
 """Mean element pressure (Pa) that wipes: 5 mmHg (Konya et al.)."""
 WIPE_DISTANCE = 0.02
 """Pressed sliding (m) that removes a particle: one wipe."""
+CENTRE_HALF_WIDTH = 0.01
+"""Half-width (m, arc length) of the narrower band also reported: the strip under the cloth's two
+middle rows of elements (2 x 21 mm) when it is centred."""
 THRESHOLDS = (0.0, 100.0, 200.0, 333.0, 500.0, 667.0, 1000.0, 1333.0)
 """Wipe thresholds (Pa) at which every trial also reports what it would have removed (0 to 10 mmHg;
 at 0 Pa: every particle the cloth touched while sliding 2 cm over it, the cloth's reach)."""
@@ -111,7 +114,8 @@ class Powder:
         depth[np.arange(len(particles)), self._index] = np.inf
         visible = depth.min(axis=1) > -BURIED_DEPTH
         self._index, self._fraction, self._angle = self._index[visible], self._fraction[visible], self._angle[visible]
-        self.drape = (0.5 * washcloth.ELEMENT_SIZE[1]) ** 2 / (2.0 * capsules[self._index, 6])
+        self._radius = capsules[self._index, 6]
+        self.drape = (0.5 * washcloth.ELEMENT_SIZE[1]) ** 2 / (2.0 * self._radius)
         """Depth (m) beneath an element's face that its cloth reaches at each particle (the sagitta)."""
         self.slid = np.zeros(len(self._index))
         """Pressed sliding (m) of the cloth over each particle so far."""
@@ -148,14 +152,23 @@ class Powder:
         """Fraction (0-1) of the visible particles wiped off so far."""
         return float(np.count_nonzero(self.wiped)) / max(len(self), 1)
 
-    def fraction_removed_at(self, min_pressure: float, wipe_distance: float | None = None) -> float:
-        """The fraction that the same trial would have removed under another threshold (Pa) and
-        wipe distance (m; default this Powder's): the rule is passive, so the history decides it."""
+    def fraction_removed_at(self, min_pressure: float, wipe_distance: float | None = None,
+                            band_half_width: float = BAND_HALF_WIDTH) -> float:
+        """The fraction that the same trial would have removed under another threshold (Pa), wipe
+        distance (m; default this Powder's) and visible band (the particles within
+        `band_half_width` (m, arc length) of the top line): the rule is passive, so the history
+        decides it."""
         distance = self.wipe_distance if wipe_distance is None else wipe_distance
         slid = np.zeros(len(self))
         for pressure, slide in self.history:
             slid += np.where(pressure >= min_pressure, slide, 0.0)
-        return float(np.count_nonzero(slid >= distance)) / max(len(self), 1)
+        visible = self.arc <= band_half_width + 1e-9
+        return float(np.count_nonzero((slid >= distance) & visible)) / max(int(np.count_nonzero(visible)), 1)
+
+    @property
+    def arc(self) -> np.ndarray:
+        """Arc length (m) of each particle from the top line of its capsule (N,)."""
+        return np.abs(self._angle) * self._radius
 
     def touching(self, scene: scenes.Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Where the particles are under the cloth now: their carrier-frame positions (N, 3), the

@@ -29,7 +29,8 @@ Success, measured:
   sleeve failing on the way (`Sleeve`).
 - Bathing: all visible powder wiped (`capsim.powder`, at `World.wipe_pressure_pa`) without a
   force stop; every trial also reports the fraction each of `capsim.powder.THRESHOLDS` would have
-  removed (`powder_removed_at_pa`).
+  removed (`powder_removed_at_pa`), and the same for the particles within 1 cm of the top line
+  (`powder_centre_removed_at_pa`, `capsim.powder.CENTRE_HALF_WIDTH`).
 
 Metrics per trial, over the traverse (after the first window): the sensor origin's distance to
 the limb surface measured as the paper did (to the segments wrist-elbow-shoulder or
@@ -390,7 +391,9 @@ def run_trial(
     if powder is not None:
         metrics.update(powder_particles=len(powder), powder_remaining=powder.remaining,
                        powder_fraction_removed=powder.fraction_removed,
-                       powder_removed_at_pa={f"{p:g}": powder.fraction_removed_at(p) for p in powders.THRESHOLDS})
+                       powder_removed_at_pa={f"{p:g}": powder.fraction_removed_at(p) for p in powders.THRESHOLDS},
+                       powder_centre_removed_at_pa={f"{p:g}": powder.fraction_removed_at(
+                           p, band_half_width=powders.CENTRE_HALF_WIDTH) for p in powders.THRESHOLDS})
     else:
         metrics.update(min_sleeve_slack_cm=100 * sleeve.slack, snagged=failure == "snag",
                        slipped=failure == "slipped off")

@@ -42,6 +42,11 @@ def setpoint_pressure(thickness: float = washcloth.THICKNESS, modulus: float = w
     return modulus * max(thickness - float(BATHING_TARGET[1]), 0.0) / thickness
 
 
+def _ordered(curve: dict) -> dict:
+    """A threshold curve {"Pa": fraction} with its thresholds in increasing order."""
+    return {key: curve[key] for key in sorted(curve, key=float)}
+
+
 def _rows(sweep: dict, axis: str) -> list[dict]:
     rows = []
     for cell in sweep["cells"]:
@@ -52,7 +57,8 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
             rows.append({"value": value, "scenario": scenario, "successes": r["successes"], "trials": r["trials"],
                          "force_stops": r["force_stops"], "mean_force_n": r["mean_force_n"],
                          "max_force_n": r["max_force_n"], "mean_height_cm": r["mean_height_cm"],
-                         "removed_at_pa": r["powder_removed_at_pa"],
+                         "removed_at_pa": _ordered(r["powder_removed_at_pa"]),
+                         "centre_removed_at_pa": _ordered(r["powder_centre_removed_at_pa"]),
                          "setpoint_pressure_pa": setpoint_pressure(thickness, modulus)})
     return sorted(rows, key=lambda r: (r["scenario"], r["value"]))
 
@@ -60,12 +66,13 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
 def _table(rows: list[dict], label: str, scale: float) -> list[str]:
     thresholds = list(rows[0]["removed_at_pa"])
     lines = [f"| {label} | scenario | success | force stops | mean / max force N | mean p_z cm | setpoint bound Pa | "
-             + " | ".join(f"removed @{t} Pa" for t in thresholds) + " |",
+             + " | ".join(f"removed @{t} Pa (band / centre)" for t in thresholds) + " |",
              "|" + "---|" * (7 + len(thresholds))]
     for r in rows:
         lines.append(f"| {r['value'] * scale:g} | {r['scenario']} | {r['successes']}/{r['trials']} | {r['force_stops']} | "
                      f"{r['mean_force_n']:.2f} / {r['max_force_n']:.2f} | {r['mean_height_cm']:.2f} | "
-                     f"{r['setpoint_pressure_pa']:.0f} | " + " | ".join(f"{r['removed_at_pa'][t]:.2f}" for t in thresholds)
+                     f"{r['setpoint_pressure_pa']:.0f} | "
+                     + " | ".join(f"{r['removed_at_pa'][t]:.2f} / {r['centre_removed_at_pa'][t]:.2f}" for t in thresholds)
                      + " |")
     return lines
 
@@ -83,8 +90,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.washcloth), "
           "1 trial per participant and value. Success needs every visible particle wiped at the default threshold "
           f"({powder.MIN_PRESSURE:.0f} Pa, 5 mmHg); the 'removed @' columns are the mean fraction the same trials "
-          "remove under each threshold. 'setpoint bound' is E (t - 1 cm) / t, the most the cloth presses with the "
-          "sensor exactly at the paper's p_z = 1 cm.", ""]
+          f"remove under each threshold, of the visible band ({100 * powder.BAND_HALF_WIDTH:g} cm either side of the "
+          f"top line) and of its centre ({100 * powder.CENTRE_HALF_WIDTH:g} cm either side); at 0 Pa, what the cloth "
+          "touched while sliding. 'setpoint bound' is E (t - 1 cm) / t, the most the cloth presses with the sensor "
+          "exactly at the paper's p_z = 1 cm.", ""]
     for name, (axis, label, scale) in SWEEPS.items():
         path = args.sweeps / name / "sweep.json"
         if not path.exists():
@@ -106,9 +115,11 @@ def main(argv: list[str] | None = None) -> int:
         for ax, scenario in zip(row_axes, scenarios):
             for r in (r for r in report["sweeps"][name]["rows"] if r["scenario"] == scenario):
                 thresholds = [float(t) for t in r["removed_at_pa"]]
-                ax.plot(thresholds, list(r["removed_at_pa"].values()), marker="o", label=f"{r['value'] * scale:g}")
+                line, = ax.plot(thresholds, list(r["removed_at_pa"].values()), marker="o", label=f"{r['value'] * scale:g}")
+                ax.plot(thresholds, list(r["centre_removed_at_pa"].values()), linestyle=":", color=line.get_color())
             ax.axvline(powder.MIN_PRESSURE, color="k", linestyle="--", linewidth=0.8)
-            ax.set(title=f"{scenario}: {label}", xlabel="wipe threshold (Pa)", ylabel="fraction of powder removed",
+            ax.set(title=f"{scenario}: {label}\n(solid: the band, dotted: its centre)", xlabel="wipe threshold (Pa)",
+                   ylabel="fraction of powder removed",
                    ylim=(-0.05, 1.05))
             ax.legend(fontsize=7, title=label, title_fontsize=7)
     figure.tight_layout()

@@ -77,6 +77,15 @@ def test_too_little_pressure_keeps_the_powder(bathing):
     assert powder.fraction_removed_at(powders.MIN_PRESSURE) == 0.0
 
 
+def test_a_narrower_band_counts_only_its_own_particles(bathing):
+    powder = _wipe(bathing, pressure=1.5 * powders.MIN_PRESSURE, step=0.01, ticks=3)
+    centre = powder.arc <= powders.CENTRE_HALF_WIDTH + 1e-9
+    assert 0 < centre.sum() < len(powder)
+    expected = np.count_nonzero(powder.wiped & centre) / np.count_nonzero(centre)
+    assert powder.fraction_removed_at(powders.MIN_PRESSURE, band_half_width=powders.CENTRE_HALF_WIDTH) == pytest.approx(expected)
+    assert powder.fraction_removed_at(powders.MIN_PRESSURE) == pytest.approx(powder.fraction_removed)
+
+
 def test_pressing_without_sliding_keeps_the_powder(bathing):
     powder = _wipe(bathing, pressure=3.0 * powders.MIN_PRESSURE, step=0.0, ticks=5)
     assert powder.remaining == len(powder)
