@@ -8,6 +8,7 @@ it with the numbers as JSON.
 
 from __future__ import annotations
 
+import os
 import platform
 import sys
 import time
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import torch
 
 from capsim import electrostatics, fileio, limb_poses, meshing, resources
 from capsim.cli import run_command
@@ -29,8 +31,6 @@ VALIDATION = resources.benchmark_data()
 
 def machine() -> str:
     """A one-line description of this machine."""
-    import os
-
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
@@ -150,6 +150,8 @@ def throughput(geometry: str, batch: int = 20000) -> dict:
     return {
         "fast_readings_per_second": batch / seconds,
         "fast_single_reading_ms_median": 1e3 * float(np.median(single)),
+        "torch_threads": torch.get_num_threads(),
+        "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
     }
 
 
