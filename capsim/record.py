@@ -13,6 +13,7 @@ world/bodies/<body>/geoms/<geom>     geom shape in the body frame (static)
 world/sensor                         pose of the sensor site (per frame)
 world/sensor/electrodes              the six electrodes, coloured by reading
 world/limb                           limb capsules, world frame
+world/powder                         powder particles (bathing): blue while on the skin, pale once wiped
 readings/e0 ... readings/e5          the readings of electrodes 0-5 (capsim.sensor's order), as given
 labels/<name>/truth, .../estimate    p_y, p_z (m), theta_y, theta_z (rad)
 force                                force magnitude (N)
@@ -54,6 +55,9 @@ ELECTRODE_THICKNESS = 0.001  # drawn thickness of the copper (m)
 _TRUTH_COLOR = (40, 40, 40)
 _ESTIMATE_COLOR = (230, 90, 30)
 _LIMB_COLOR = (230, 190, 160, 200)
+_POWDER_COLOR = (30, 90, 230)
+_WIPED_COLOR = (225, 230, 240)
+_POWDER_RADIUS = 0.002  # drawn radius of a particle (m)
 _IDLE_ELECTRODE_COLOR = (184, 115, 51)  # copper
 
 
@@ -254,6 +258,7 @@ class Recorder:
         estimate: np.ndarray | None = None,
         force: np.ndarray | float | None = None,
         capsules: np.ndarray | None = None,
+        powder: tuple[np.ndarray, np.ndarray] | None = None,
         scalars: Mapping[str, float] | None = None,
     ) -> None:
         """Log one frame at simulated time `t` (s).
@@ -261,7 +266,8 @@ class Recorder:
         `data` gives the body and site poses (kinematics must be current, e.g. after
         `mj_forward` or `mj_step`); `readings` (6,) in the caller's unit; `labels` and
         `estimate` (4,) as (p_y, p_z, theta_y, theta_z); `force` a vector (3,) or a magnitude (N);
-        `capsules` (M, 7) limb capsules in the world frame; `scalars` extra named values.
+        `capsules` (M, 7) limb capsules in the world frame; `powder` (positions (N, 3) in the
+        world frame, wiped (N,) booleans); `scalars` extra named values.
         """
         if self._closed:
             raise RuntimeError(f"recording {str(self.path)!r} is closed")
@@ -279,6 +285,11 @@ class Recorder:
             if capsules.ndim != 2 or capsules.shape[1] != 7:
                 raise ValueError(f"capsules must have shape (M, 7), got {capsules.shape}")
             _vector(capsules, capsules.shape, "capsules")
+        if powder is not None:
+            positions, wiped = np.asarray(powder[0], dtype=float), np.asarray(powder[1], dtype=bool)
+            if positions.ndim != 2 or positions.shape[1] != 3 or wiped.shape != (len(positions),):
+                raise ValueError(f"powder must be positions (N, 3) and wiped (N,), got {positions.shape}, {wiped.shape}")
+            _vector(positions, positions.shape, "powder positions")
         scalar_values = {}
         for name, value in (scalars or {}).items():
             if not (isinstance(name, str) and name):
@@ -306,6 +317,9 @@ class Recorder:
             stream.log("force", rr.Scalars(force))
         if capsules is not None:
             self._log_capsules(capsules)
+        if powder is not None:
+            colors = np.where(wiped[:, None], _WIPED_COLOR, _POWDER_COLOR).astype(np.uint8)
+            stream.log("world/powder", rr.Points3D(positions, colors=colors, radii=_POWDER_RADIUS))
         for name, value in scalar_values.items():
             stream.log(f"scalars/{rr.escape_entity_path_part(name)}", rr.Scalars(value))
 

@@ -453,5 +453,6 @@ def _log(recorder, follower: Follower, powder: Powder | None) -> None:
         estimate=estimate,
         force=follower.forces[-1],
         capsules=scene.limb_capsules_world(),
+        powder=None if powder is None else (powder.positions(scene.limb_capsules_world()), powder.wiped),
         scalars=scalars,
     )
