@@ -476,11 +476,13 @@ def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray, forward
     if np.any(np.linalg.norm(ends[:-1] - starts[1:], axis=1) > 1e-6):
         raise ValueError("consecutive capsules must share their joint point (end of one = start of the next)")
     axes = (ends - starts) / lengths[:, None]
+    origin, R = T[:3, 3], T[:3, :3]
+    if len(capsules) == 1:  # no joint to blend across
+        return np.zeros(4) + _capsule_label(origin, R, starts[0], axes[0], radii[0], forward)
     bisectors = axes[:-1] + axes[1:]
     bisector_norms = np.linalg.norm(bisectors, axis=1)
     if np.any(bisector_norms < 1e-9):
         raise ValueError("consecutive capsules fold back onto each other")
-    origin, R = T[:3, 3], T[:3, :3]
     past = _smootherstep(
         0.5 + 0.5 * np.einsum("ij,ij->i", origin - starts[1:], bisectors / bisector_norms[:, None]) / JOINT_BLEND
     )
