@@ -6,7 +6,9 @@ the full default run (6 x 500 iterations, about 630,000 windows) extrapolated fr
 10-minute target, the ratio to the paper's 105 minutes of robot time, and each location's tracking
 error, clearance and lifts. The scene build and start-up are included, so the extrapolation errs
 on the slow side. A single-process breakdown times the per-sample stages outside the physics (the
-label and the sensor model, on sensor poses drawn in S). Prints a table and writes
+label and the sensor model, on sensor poses drawn in S). Physics only: MuJoCo stepping the
+collection's scene (arm and limb, the arm holding its start) for 20 s in one call; the loop's
+ratio is its wall time per robot second per worker against that. Prints a table and writes
 experiments/results/bench_collect.json.
 
     python experiments/bench_collect.py [--iterations 40] [--workers 2] [--cover gown]
@@ -58,6 +60,18 @@ def per_sample_costs(cover: str, samples: int = 2048) -> dict:
     return {"label_s": label, "sensor_s": (time.perf_counter() - start) / samples}
 
 
+def physics_only(seconds: float = 20.0, repeats: int = 3) -> dict:
+    """Wall seconds per simulated second of MuJoCo alone on the collection's scene (best of `repeats`)."""
+    walls = []
+    for _ in range(repeats):
+        scene = scenes.build_scene("training", "collection_arm", attachment=None)
+        steps = round(seconds / scene.model.opt.timestep)
+        start = time.perf_counter()
+        scene.step(steps)
+        walls.append(time.perf_counter() - start)
+    return {"simulated_s": seconds, "wall_s": min(walls), "wall_s_per_simulated_s": min(walls) / seconds}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=40, help="iterations per location (default 40)")
@@ -71,6 +85,7 @@ def main() -> None:
         summary = collect.collect(args, progress=False)
     load_after = os.getloadavg()
     stages = per_sample_costs(ns.cover)
+    physics = physics_only()
 
     wall, robot, windows = summary["wall_time_s"], summary["robot_time_s"], summary["windows"]
     samples = sum(s["samples"] for s in summary["locations"].values())
@@ -102,6 +117,8 @@ def main() -> None:
             "speedup_over_paper_105_min_robot_time": PAPER_ROBOT_MINUTES / (full_wall / 60),
         },
         "per_sample_single_process_s": stages,
+        "physics_only": physics,
+        "ratio_to_physics_per_worker": (wall * ns.workers / robot) / physics["wall_s_per_simulated_s"],
         "locations": summary["locations"],
     }
     fileio.atomic_write_json(OUT, result)
@@ -118,7 +135,9 @@ def main() -> None:
           f"{f['wall_min_for_paper_630k_windows']:.1f} min")
     print(f"  {f['speedup_over_paper_105_min_robot_time']:.1f} x faster than the paper's 105 min of robot time")
     print(f"per sample, one process: label {stages['label_s'] * 1e6:.0f} us, "
-          f"sensor {stages['sensor_s'] * 1e6:.0f} us\n")
+          f"sensor {stages['sensor_s'] * 1e6:.0f} us")
+    print(f"loop against physics alone: {result['ratio_to_physics_per_worker']:.1f} x the wall time per robot second "
+          f"per worker (physics alone {1 / physics['wall_s_per_simulated_s']:.0f} x real time; target <= 2)\n")
     print("| location | tracking mean / p95 / max (mm) | rotation mean (mrad) | samples < 4 mm | min clearance (mm) "
           "| force stops | targets lifted |")
     print("|---|---|---|---|---|---|---|")
