@@ -82,7 +82,8 @@ def write_meta(
     window: int = WINDOW,
     sample_rate_hz: float = SAMPLE_RATE_HZ,
 ) -> dict:
-    """Write DIR/meta.json and return it; an existing identical meta is kept, a different one refused.
+    """Write DIR/meta.json and return it; an existing identical meta is kept (free-space counts equal
+    to 1e-9 relative), a different one refused.
 
     `sensor` holds the sensor's parameters (cover, counts per farad, ...), `free_space_counts` the
     mean reading (6,) of each electrode with no limb near it, `config` the collection's settings
@@ -121,6 +122,10 @@ def write_meta(
     if path.exists():
         old = _read_meta(Path(directory))
         differ = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
+        # The free-space counts are computed, not chosen: a recomputation that agrees to float
+        # rounding (another numpy, another order of operations) is the same sensor.
+        if "free_space_counts" in differ and np.allclose(old.get("free_space_counts", []), free, rtol=1e-9, atol=0.0):
+            differ.remove("free_space_counts")
         if differ:
             raise ValueError(f"{path} exists with other settings ({', '.join(differ)}); use a new folder")
         return old

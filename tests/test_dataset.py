@@ -155,6 +155,10 @@ def test_meta_is_kept_or_refused_on_resume(tmp_path):
     assert write_meta(tmp_path, **kwargs) == first
     with pytest.raises(ValueError, match="seed"):
         write_meta(tmp_path, **{**kwargs, "seed": 2})
+    # Free-space counts recomputed to float rounding are the same sensor; a real change is not.
+    assert write_meta(tmp_path, **{**kwargs, "free_space_counts": [1.0 + 1e-13] * 6}) == first
+    with pytest.raises(ValueError, match="free_space_counts"):
+        write_meta(tmp_path, **{**kwargs, "free_space_counts": [1.001] * 6})
     with pytest.raises(ValueError, match="JSON"):
         write_meta(tmp_path / "other", **{**kwargs, "config": {"x": object()}})
 
