@@ -51,6 +51,7 @@ __all__ = [
     "Stream",
     "Windows",
     "load",
+    "same_free_space",
     "stored_ranges",
     "write_meta",
     "write_part",
@@ -68,6 +69,13 @@ def _check_location(location: str) -> str:
     if not isinstance(location, str) or not _LOCATION.match(location):
         raise ValueError(f"location must be a lower-case name such as 'upper_arm', got {location!r}")
     return location
+
+
+def same_free_space(a: Sequence[float], b: Sequence[float]) -> bool:
+    """Whether two datasets' free-space counts are the same sensor's. They are computed, not
+    chosen: a recomputation that agrees to float rounding (another numpy, another order of
+    operations) is the same sensor, so they are compared to 1e-9 relative."""
+    return len(a) == len(b) and bool(np.allclose(a, b, rtol=1e-9, atol=0.0))
 
 
 def write_meta(
@@ -122,9 +130,7 @@ def write_meta(
     if path.exists():
         old = _read_meta(Path(directory))
         differ = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
-        # The free-space counts are computed, not chosen: a recomputation that agrees to float
-        # rounding (another numpy, another order of operations) is the same sensor.
-        if "free_space_counts" in differ and np.allclose(old.get("free_space_counts", []), free, rtol=1e-9, atol=0.0):
+        if "free_space_counts" in differ and same_free_space(old.get("free_space_counts", []), free):
             differ.remove("free_space_counts")
         if differ:
             raise ValueError(f"{path} exists with other settings ({', '.join(differ)}); use a new folder")

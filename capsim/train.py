@@ -31,7 +31,7 @@ from tqdm import tqdm
 from capsim import __version__, dataset as datasets, fileio
 from capsim.cli import run_command
 from capsim.constants import LABEL_NAMES
-from capsim.dataset import Dataset, Windows
+from capsim.dataset import Dataset, Windows, same_free_space
 from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
 __all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser",
@@ -313,7 +313,9 @@ def evaluate(estimator: Estimator, data: Dataset, indices: np.ndarray | None = N
 
 def _check_compatible(data: Dataset, reference: Dataset) -> None:
     for key in ("window", "sensor", "free_space_counts"):
-        if data.meta[key] != reference.meta[key]:
+        same = (same_free_space(data.meta[key], reference.meta[key]) if key == "free_space_counts"
+                else data.meta[key] == reference.meta[key])
+        if not same:
             raise ValueError(f"dataset {data.path} has another {key} than the training data {reference.path}")
 
 
