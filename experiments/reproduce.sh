@@ -8,8 +8,9 @@
 #
 # Writes OUT/data/, OUT/models/estimator_{gown,wet_cloth}.pt with their training reports,
 # OUT/evaluate-dressing/ and OUT/evaluate-bathing/ (results.json, results.md, figures), the
-# ground-truth dressing runs of seeds 0 and 1, the dressing sweeps of experiments/sweeps/ (with
-# Ray installed: pip install -e '.[sweep]') and OUT/timings.tsv (wall seconds per step).
+# ground-truth runs (dressing at seeds 0 and 1, bathing), the dressing and bathing sweeps of
+# experiments/sweeps/ (with Ray installed: pip install -e '.[sweep]') and OUT/timings.tsv (wall
+# seconds per step).
 set -euo pipefail
 
 out=${1:-runs/reproduce}
@@ -47,14 +48,19 @@ for seed in 0 1; do
     step "evaluate dressing ground truth seed $seed" python -m capsim.evaluate dressing --estimator ground-truth \
         --seed "$seed" --workers "$workers" --out "$out/evaluate-ground-truth-dressing-seed$seed"
 done
+step "evaluate bathing ground truth" python -m capsim.evaluate bathing --estimator ground-truth --workers "$workers" \
+    --out "$out/evaluate-ground-truth-bathing"
 if python -c "import ray" 2>/dev/null; then  # the sweeps need the optional extra .[sweep]
     mkdir -p "$out/sweeps"
-    for spec in experiments/sweeps/dressing_*.toml; do
+    for spec in experiments/sweeps/dressing_*.toml experiments/sweeps/bathing_*.toml; do
         name=$(basename "$spec" .toml)
-        # The same spec with this run's gown model (the ground-truth cells do not load it).
-        sed "/^\[fixed\]/a model = \"$(realpath "$out/models/estimator_gown.pt")\"" "$spec" >"$out/sweeps/$name.toml"
+        cover=gown
+        [[ $name == bathing_* ]] && cover=wet_cloth
+        # The same spec with this run's model (the ground-truth cells do not load it).
+        sed "/^\[fixed\]/a model = \"$(realpath "$out/models/estimator_$cover.pt")\"" "$spec" >"$out/sweeps/$name.toml"
         step "sweep $name" python -m capsim.sweep "$out/sweeps/$name.toml" --out "$out/sweeps/$name"
     done
-    step "sweep report" python experiments/dressing_sweeps.py --sweeps "$out/sweeps" --out "$out"
+    step "sweep report dressing" python experiments/dressing_sweeps.py --sweeps "$out/sweeps" --out "$out"
+    step "sweep report bathing" python experiments/bathing_sweeps.py --sweeps "$out/sweeps" --out "$out"
 fi
 echo "done: $out (wall times in $timings)"
