@@ -225,7 +225,7 @@ ELBOW_SWING = math.radians(15.0)  # the elbow bend varies by up to this much in 
 
 def _smootherstep(x: np.ndarray | float) -> np.ndarray | float:
     """0 for x <= 0, 1 for x >= 1, C2 in between (6x^5 - 15x^4 + 10x^3)."""
-    x = np.clip(x, 0.0, 1.0)
+    x = min(max(x, 0.0), 1.0) if isinstance(x, float) else np.clip(x, 0.0, 1.0)
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
@@ -296,7 +296,12 @@ def _finite_time(t: float) -> float:
 def _rotate_about_z(points: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     d = points - centre
-    return centre + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]])
+    out = np.empty_like(d)
+    out[:, 0] = c * d[:, 0] - s * d[:, 1]
+    out[:, 1] = s * d[:, 0] + c * d[:, 1]
+    out[:, 2] = d[:, 2]
+    out += centre
+    return out
 
 
 def _end_centre(joints: np.ndarray) -> np.ndarray:
@@ -313,7 +318,9 @@ def _tilted(joints: np.ndarray, rise: float, amplitude: float) -> np.ndarray:
     angle = math.asin((end[2] + rise) / reach) - math.atan2(end[2], end[0])
     c, s = math.cos(angle), math.sin(angle)
     x, y, z = joints.T
-    return np.column_stack([c * x - s * z, y, s * x + c * z])
+    out = np.empty_like(joints)
+    out[:, 0], out[:, 1], out[:, 2] = c * x - s * z, y, s * x + c * z
+    return out
 
 
 @lru_cache(maxsize=128)
@@ -357,7 +364,9 @@ def limb_capsules(person: Person | str, pose: str, t: float = 0.0, motion: Motio
         else:
             raise ValueError(f"lateral motion is defined for arm poses only, not {pose!r}")
     _, radii = person.segments(limb)
-    return np.column_stack([joints[:-1], joints[1:], radii])
+    capsules = np.empty((len(joints) - 1, 7))
+    capsules[:, :3], capsules[:, 3:6], capsules[:, 6] = joints[:-1], joints[1:], radii
+    return capsules
 
 
 def _rigid_transform(T: np.ndarray) -> np.ndarray:

@@ -154,6 +154,7 @@ class Scene:
         self._tool_body = model.site(FT_SITE).bodyid[0]
         self._limb_mocap = np.array([model.body(name).mocapid[0] for name in LIMB_GEOMS])
         self._limb_lengths = 2.0 * model.geom_size[[model.geom(name).id for name in LIMB_GEOMS], 1]
+        self._limb_quats = np.zeros((len(LIMB_GEOMS), 4))
         self._moving = motion is not None and motion.kind != "static"
         self.limb_offset = None
         """None, or a function of the scene time returning a world displacement (3,) of the whole
@@ -187,12 +188,15 @@ class Scene:
 
     def _place_limb(self, t: float) -> None:
         capsules = self.limb_capsules_world(t)
-        lengths = np.linalg.norm(capsules[:, 3:6] - capsules[:, :3], axis=1)
+        axes = capsules[:, 3:6] - capsules[:, :3]
+        lengths = np.sqrt(np.einsum("ij,ij->i", axes, axes))
         if np.abs(lengths - self._limb_lengths).max() > 1e-6:
             raise ValueError(f"the limb's segment lengths changed at t = {t}: {lengths}")
-        for mocap, capsule in zip(self._limb_mocap, capsules):
-            self.data.mocap_pos[mocap] = 0.5 * (capsule[:3] + capsule[3:6])
-            mujoco.mju_quatZ2Vec(self.data.mocap_quat[mocap], capsule[3:6] - capsule[:3])
+        quats = self._limb_quats
+        for i, axis in enumerate(axes):
+            mujoco.mju_quatZ2Vec(quats[i], axis)
+        self.data.mocap_pos[self._limb_mocap] = 0.5 * (capsules[:, :3] + capsules[:, 3:6])
+        self.data.mocap_quat[self._limb_mocap] = quats
 
     def set_time(self, t: float) -> None:
         """Jump to time t: place the limb on its script and recompute kinematics."""
