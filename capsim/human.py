@@ -297,11 +297,8 @@ def _rotate_about_z(points: np.ndarray, angle: float, centre: np.ndarray) -> np.
     c, s = math.cos(angle), math.sin(angle)
     d = points - centre
     out = np.empty_like(d)
-    out[:, 0] = c * d[:, 0] - s * d[:, 1]
-    out[:, 1] = s * d[:, 0] + c * d[:, 1]
-    out[:, 2] = d[:, 2]
-    out += centre
-    return out
+    out[:, 0], out[:, 1], out[:, 2] = c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]
+    return out + centre
 
 
 def _end_centre(joints: np.ndarray) -> np.ndarray:
