@@ -180,12 +180,13 @@ class World:
         if self.cloth_thickness_m > washcloth.MAX_THICKNESS:
             raise ValueError(f"cloth_thickness_m must be at most {washcloth.MAX_THICKNESS} m, got {self.cloth_thickness_m!r}")
 
-    def dress(self, scene: scenes.Scene) -> None:
+    def configure_washcloth(self, scene: scenes.Scene) -> None:
         """Give a bathing scene's washcloth this world's modulus and thickness (the compiled model
         is left as built where they are the defaults)."""
         if (self.cloth_modulus_pa, self.cloth_thickness_m) != (washcloth.COMPRESSIVE_MODULUS, washcloth.THICKNESS):
             washcloth.Washcloth(scene.model, scene.limb_geom_names).configure(
                 modulus=self.cloth_modulus_pa, thickness=self.cloth_thickness_m)
+
 
 def trial_seed(seed: int, scenario: str, participant: str, trial: int) -> int:
     """The seed of one trial's motion and readout noise: a function of its coordinates only."""
@@ -297,7 +298,7 @@ def run_trial(
         scenario.motion, amplitude=world.motion_amplitude_m, period=world.motion_period_s, seed=rng_seed)
     scene = scenes.build_scene(participant, scenario.pose, motion=motion, start_height=scenario.start_height)
     if scenario.task == "bathing":
-        world.dress(scene)
+        world.configure_washcloth(scene)
         washcloth.Washcloth(scene.model, scene.limb_geom_names).rest_on_limb(scene.data)
     normalisation = getattr(getattr(estimator, "estimator", None), "normalisation", None)
     free_space = np.asarray(sensor.capacitance(np.zeros((0, 7))), dtype=float) * world.readout.counts_per_farad
