@@ -152,14 +152,11 @@ def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
     model = resources.model_file(cover)
     checkpoint = torch.load(model, weights_only=True)
     assert checkpoint["config"]["sensor"]["cover"] == cover
-    # The gown model: the paper's recipe for 20 epochs on a collection with the current readout
-    # model; the wet-cloth model: 15 epochs on readings of the shipped wet-cloth fast path, under
-    # the previous readout model (README).
-    assert checkpoint["info"]["epochs"] == (20 if cover == "gown" else 15)
-    if cover == "gown":
-        readout = checkpoint["config"]["sensor"]["readout"]
-        assert (readout["drift_std_counts"], readout["gain_drift_std"]) == (
-            ReadoutConfig().drift_std_counts, ReadoutConfig().gain_drift_std)
+    # Both models: the paper's recipe for 20 epochs on a collection with the current readout model (README).
+    assert checkpoint["info"]["epochs"] == 20
+    readout = checkpoint["config"]["sensor"]["readout"]
+    assert (readout["drift_std_counts"], readout["gain_drift_std"]) == (
+        ReadoutConfig().drift_std_counts, ReadoutConfig().gain_drift_std)
     if cover == "wet_cloth":
         shipped = hashlib.sha256(fastpath.surrogate_path("cloth").read_bytes()).hexdigest()
         assert checkpoint["config"]["sensor"]["fastpath_sha256"] == shipped
