@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import multiprocessing
 import os
 import signal
 import sys
@@ -33,8 +34,13 @@ _PR_SET_PDEATHSIG = 1
 
 
 def die_with_parent() -> None:
-    """Make this process end when its parent does (module docstring); call it in a pool's initializer."""
-    parent = os.getppid()
+    """Make this process end when its parent does (module docstring); call it in a pool's initializer.
+
+    The parent is the process that started this one (`multiprocessing.parent_process`), not
+    whatever os.getppid() says by the time the initializer runs: a parent killed before that
+    would otherwise leave the worker watching init."""
+    creator = multiprocessing.parent_process()
+    parent = creator.pid if creator is not None and creator.pid is not None else os.getppid()
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
