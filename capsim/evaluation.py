@@ -34,7 +34,7 @@ from capsim.policy import (
     PoseEstimator,
 )
 from capsim.powder import MIN_PRESSURE
-from capsim.processes import die_with_parent, stop_workers
+from capsim.processes import die_with_parent, ordered_results, stop_workers
 from capsim.readout import ReadoutConfig
 from capsim.scene import SLEEVE_RADIUS
 from capsim.sensor import Sensor
@@ -239,7 +239,7 @@ def evaluate(args: Args, *, sensor: SensorModel | None = None, progress: bool = 
             pool = ProcessPoolExecutor(min(args.workers, len(jobs)), initializer=_init_worker)
             try:
                 trials = []
-                for result in pool.map(_job, jobs):
+                for result in ordered_results([pool.submit(_job, job) for job in jobs]):
                     trials.append(result)
                     bar.update()
             except BaseException:  # interrupted or failed: the workers go now, not after their trials

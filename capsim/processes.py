@@ -11,7 +11,10 @@ forever. Two guards, both installed by `die_with_parent` in the worker's initial
   subreaper): the fallback where prctl is unavailable.
 
 A parent interrupted with SIGINT (KeyboardInterrupt) or ending on an error calls `stop_workers`,
-which terminates the workers instead of waiting for their jobs to finish.
+which terminates the workers instead of waiting for their jobs to finish. It must be able to
+notice the SIGINT at all: the kernel may deliver it to one of the pool's helper threads, and an
+untimed wait of the main thread on a lock (`Future.result()`, `Executor.map`) is then never
+interrupted, so the parent waits for its jobs forever. `ordered_results` waits in short slices instead.
 """
 
 from __future__ import annotations
@@ -24,12 +27,15 @@ import signal
 import sys
 import threading
 import time
-from concurrent.futures import Executor
+from collections.abc import Iterable, Iterator
+from concurrent.futures import Executor, Future
 
-__all__ = ["PARENT_POLL_S", "die_with_parent", "stop_workers"]
+__all__ = ["PARENT_POLL_S", "RESULT_POLL_S", "die_with_parent", "ordered_results", "stop_workers"]
 
 PARENT_POLL_S = 0.5
 """Seconds between the fallback's checks of the parent."""
+RESULT_POLL_S = 0.2
+"""Seconds of each slice of `ordered_results`' wait: how late a SIGINT can be noticed."""
 _PR_SET_PDEATHSIG = 1
 
 
@@ -70,3 +76,15 @@ def stop_workers(executor: Executor) -> None:
         process.join(timeout=5)
         if process.is_alive():
             process.kill()
+
+
+def ordered_results(futures: Iterable[Future]) -> Iterator:
+    """The results of `futures`, in their order, each waited for in slices of RESULT_POLL_S so
+    that a SIGINT reaches the main thread (module docstring)."""
+    for future in futures:
+        while True:
+            try:
+                yield future.result(timeout=RESULT_POLL_S)
+                break
+            except TimeoutError:
+                continue

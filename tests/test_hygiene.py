@@ -18,7 +18,7 @@ from capsim import collect, evaluate, evaluation, fileio
 PARENT = textwrap.dedent("""
     import sys, time
     from concurrent.futures import ProcessPoolExecutor
-    from capsim.processes import die_with_parent, stop_workers
+    from capsim.processes import die_with_parent, ordered_results, stop_workers
 
     def job(_):
         import os
@@ -31,8 +31,7 @@ PARENT = textwrap.dedent("""
             while len(pool._processes) < 2:
                 time.sleep(0.05)
             print(" ".join(str(p) for p in pool._processes), flush=True)
-            for f in futures:
-                f.result()
+            list(ordered_results(futures))
         except BaseException:
             stop_workers(pool)
             raise
