@@ -29,7 +29,7 @@ from capsim import fileio, resources  # noqa: E402
 from capsim.estimator import load_estimator  # noqa: E402
 from capsim.faults import FAULT_NAMES, parse_fault  # noqa: E402
 from capsim.policy import GroundTruth, Model  # noqa: E402
-from capsim.processes import die_with_parent  # noqa: E402
+from capsim.processes import die_with_parent, ordered_results  # noqa: E402
 from capsim.sensor import Sensor  # noqa: E402
 from capsim.trial import SCENARIOS, run_trial  # noqa: E402
 
@@ -117,7 +117,7 @@ def main() -> None:
         jobs += [dict(scenario=name, fault=fault, estimator="model", model=model) for fault in FAULT_NAMES]
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers, initializer=_init) as pool:
-            cells = list(pool.map(_cell, jobs))
+            cells = list(ordered_results([pool.submit(_cell, job) for job in jobs]))
     else:
         cells = [_cell(job) for job in jobs]
     shown = {cover: os.path.relpath(path, Path(__file__).resolve().parent.parent) for cover, path in models.items()}
