@@ -16,7 +16,7 @@ import pytest
 from capsim import collect, evaluate, evaluation, fileio
 
 PARENT = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
     from concurrent.futures import ProcessPoolExecutor
     from capsim.processes import die_with_parent, ordered_results, stop_workers
 
@@ -25,6 +25,8 @@ PARENT = textwrap.dedent("""
         time.sleep(600)
 
     if __name__ == "__main__":
+        # An interactive parent: a shell starts background jobs with SIGINT ignored, which Python keeps.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         pool = ProcessPoolExecutor(2, initializer=die_with_parent)
         try:
             futures = [pool.submit(job, i) for i in range(2)]
