@@ -17,17 +17,15 @@ thickness t and modulus E is compressed by t - 1 cm and presses E (t - 1 cm) / t
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import fileio, powder, washcloth  # noqa: E402
+from capsim import powder, washcloth  # noqa: E402
+from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 from capsim.policy import BATHING_TARGET  # noqa: E402
 
 SWEEPS = {
@@ -78,10 +76,7 @@ def _table(rows: list[dict], label: str, scale: float) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sweeps", type=Path, default=Path("runs/sweeps"), help="folder of the sweep outputs")
-    parser.add_argument("--out", type=Path, default=Path("experiments/results"))
-    args = parser.parse_args(argv)
+    args = arguments(__doc__.splitlines()[0], argv)
 
     report = {"default_wipe_pressure_pa": powder.MIN_PRESSURE,
               "default_setpoint_pressure_pa": setpoint_pressure(), "sweeps": {}}
@@ -94,12 +89,9 @@ def main(argv: list[str] | None = None) -> int:
           f"top line) and of its centre ({100 * powder.CENTRE_HALF_WIDTH:g} cm either side); at 0 Pa, what the cloth "
           "touched while sliding. 'setpoint bound' is E (t - 1 cm) / t, the most the cloth presses with the sensor "
           "exactly at the paper's p_z = 1 cm.", ""]
-    for name, (axis, label, scale) in SWEEPS.items():
-        path = args.sweeps / name / "sweep.json"
-        if not path.exists():
-            print(f"{name}: not run ({path} missing)", file=sys.stderr)
-            continue
-        rows = _rows(json.loads(path.read_text()), axis)
+    for name, sweep in load_sweeps(args.sweeps, SWEEPS).items():
+        axis, label, scale = SWEEPS[name]
+        rows = _rows(sweep, axis)
         report["sweeps"][name] = {"axis": axis, "rows": rows}
         md += [f"## {name}", "", *_table(rows, label, scale), ""]
     if not report["sweeps"]:
@@ -123,12 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                    ylim=(-0.05, 1.05))
             ax.legend(fontsize=7, title=label, title_fontsize=7)
     figure.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    fileio.atomic_write_with(args.out / "bathing_sweeps.png", lambda handle: figure.savefig(handle, format="png", dpi=110))
-    plt.close(figure)
-    fileio.atomic_write_json(args.out / "bathing_sweeps.json", report)
-    fileio.atomic_write_text(args.out / "bathing_sweeps.md", "\n".join(md) + "\n")
-    print("\n".join(md))
+    write_report(args.out, "bathing_sweeps", figure, report, md)
     return 0
 
 

@@ -12,17 +12,15 @@ A sweep that has not been run is left out (and named on stderr).
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import fileio, human  # noqa: E402
+from capsim import human  # noqa: E402
+from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 
 SWEEPS = {
     "dressing_speed_ground_truth": ("motion_period", "arm motion's main period (s)", "ground truth"),
@@ -63,10 +61,7 @@ def _table(rows: list[dict], axis_label: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sweeps", type=Path, default=Path("runs/sweeps"), help="folder of the sweep outputs")
-    parser.add_argument("--out", type=Path, default=Path("experiments/results"))
-    args = parser.parse_args(argv)
+    args = arguments(__doc__.splitlines()[0], argv)
 
     report, md = {}, ["# Dressing sweeps", "",
                       "Each sweep varies one world parameter (or switches off one loop option) with the rest at its "
@@ -74,12 +69,9 @@ def main(argv: list[str] | None = None) -> int:
                       f"Default motion period {human.MOTION_PERIOD:g} s. A period of 40 / 20 / 13.3 / 10 s moves the "
                       "hand at 2.4-4.5 / 7.4-9.2 / 11-15 / 15-21 cm/s at its fastest and 1.4 / 3.2 / 4.9 / 6.7 cm/s "
                       "on average (participant1, 8 vertical and 8 lateral seeded motions).", ""]
-    for name, (axis, axis_label, estimator) in SWEEPS.items():
-        path = args.sweeps / name / "sweep.json"
-        if not path.exists():
-            print(f"{name}: not run ({path} missing)", file=sys.stderr)
-            continue
-        rows = _rows(json.loads(path.read_text()), axis)
+    for name, sweep in load_sweeps(args.sweeps, SWEEPS).items():
+        axis, axis_label, estimator = SWEEPS[name]
+        rows = _rows(sweep, axis)
         report[name] = {"axis": axis, "estimator": estimator, "rows": rows}
         md += [f"## {name} ({estimator})", "", *_table(rows, axis_label), ""]
     if not report:
@@ -97,12 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                ylabel="success rate", ylim=(-0.05, 1.05))
         ax.legend(fontsize=7)
     figure.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    fileio.atomic_write_with(args.out / "dressing_sweeps.png", lambda handle: figure.savefig(handle, format="png", dpi=110))
-    plt.close(figure)
-    fileio.atomic_write_json(args.out / "dressing_sweeps.json", report)
-    fileio.atomic_write_text(args.out / "dressing_sweeps.md", "\n".join(md) + "\n")
-    print("\n".join(md))
+    write_report(args.out, "dressing_sweeps", figure, report, md)
     return 0
 
 
