@@ -49,6 +49,8 @@ stiffness is swept in experiments/bathing_sweeps.py):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import mujoco
 import numpy as np
 
@@ -172,16 +174,20 @@ class Washcloth:
         """Normal contact force (N) that the limb exerts on each element now."""
         forces = np.zeros(len(self.geoms))
         wrench = np.zeros(6)
+        for c, element in self._limb_contacts(data):
+            mujoco.mj_contactForce(self.model, data, c, wrench)
+            forces[element] += wrench[0]
+        return forces
+
+    def _limb_contacts(self, data: mujoco.MjData) -> Iterator[tuple[int, int]]:
+        """(contact index, element) of each current contact between an element and the limb."""
         limb = set(int(g) for g in self.limb_geoms)
         for c in range(data.ncon):
             contact = data.contact[c]
             g1, g2 = int(contact.geom1), int(contact.geom2)
             element = self._element_of_geom.get(g1, self._element_of_geom.get(g2))
-            if element is None or not ({g1, g2} & limb):
-                continue
-            mujoco.mj_contactForce(self.model, data, c, wrench)
-            forces[element] += wrench[0]
-        return forces
+            if element is not None and {g1, g2} & limb:
+                yield c, element
 
     def transmitted_forces(self, data: mujoco.MjData) -> np.ndarray:
         """Force (N) each element transmits to the plate along the sensor normal: its spring and
@@ -207,16 +213,11 @@ class Washcloth:
         """Lay the cloth on the skin where the plate is now: each element that would reach into
         the limb is compressed by that depth (up to its stop), so a trial starts with the cloth
         resting on the skin instead of resolving an overlap in one physics step."""
-        limb = set(int(g) for g in self.limb_geoms)
         for _ in range(iterations):
             mujoco.mj_forward(self.model, data)
             depth = np.zeros(len(self.geoms))
-            for c in range(data.ncon):
-                contact = data.contact[c]
-                g1, g2 = int(contact.geom1), int(contact.geom2)
-                element = self._element_of_geom.get(g1, self._element_of_geom.get(g2))
-                if element is not None and {g1, g2} & limb:
-                    depth[element] = max(depth[element], -float(contact.dist))
+            for c, element in self._limb_contacts(data):
+                depth[element] = max(depth[element], -float(data.contact[c].dist))
             if depth.max() < 1e-5:
                 break
             q = data.qpos[self.qpos_index] + depth
