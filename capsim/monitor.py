@@ -167,9 +167,8 @@ class SensorMonitor:
             return
         if self._previous is not None:
             step = row - self._previous
-            ordered = np.sort(step)
-            middle = len(ordered) // 2
-            common = float(ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle]))
+            ordered = np.sort(step)  # the median, without np.median's overhead on six values
+            common = float(0.5 * (ordered[(len(ordered) - 1) // 2] + ordered[len(ordered) // 2]))
             alone = np.abs(step - common)
             if abs(common) > cfg.max_common_step:
                 self._trip(t, "rate", None, f"all electrodes jumped by {common:+.0f} counts in one frame")

@@ -182,10 +182,11 @@ class World:
 
     def configure_washcloth(self, scene: scenes.Scene) -> None:
         """Give a bathing scene's washcloth this world's modulus and thickness (the compiled model
-        is left as built where they are the defaults)."""
+        is left as built where they are the defaults) and lay it on the skin (`Washcloth.rest_on_limb`)."""
+        cloth = washcloth.Washcloth(scene.model, scene.limb_geom_names)
         if (self.cloth_modulus_pa, self.cloth_thickness_m) != (washcloth.COMPRESSIVE_MODULUS, washcloth.THICKNESS):
-            washcloth.Washcloth(scene.model, scene.limb_geom_names).configure(
-                modulus=self.cloth_modulus_pa, thickness=self.cloth_thickness_m)
+            cloth.configure(modulus=self.cloth_modulus_pa, thickness=self.cloth_thickness_m)
+        cloth.rest_on_limb(scene.data)
 
 
 def trial_seed(seed: int, scenario: str, participant: str, trial: int) -> int:
@@ -299,7 +300,6 @@ def run_trial(
     scene = scenes.build_scene(participant, scenario.pose, motion=motion, start_height=scenario.start_height)
     if scenario.task == "bathing":
         world.configure_washcloth(scene)
-        washcloth.Washcloth(scene.model, scene.limb_geom_names).rest_on_limb(scene.data)
     normalisation = getattr(getattr(estimator, "estimator", None), "normalisation", None)
     free_space = np.asarray(sensor.capacitance(np.zeros((0, 7))), dtype=float) * world.readout.counts_per_farad
     monitor = SensorMonitor(free_space, np.asarray(world.readout.noise_std_counts),

@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from capsim import evaluate, fileio, human, scene as scenes, washcloth
-from capsim.trial import trial_seed
+from capsim import evaluate, fileio, human, scene as scenes
+from capsim.trial import World, trial_seed
 from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
 from capsim.constants import WINDOW
 from capsim.sensor import Sensor
@@ -108,7 +108,7 @@ def _physics_only(name: str, steps: int, repeats: int) -> dict:
             scenario.motion, seed=trial_seed(0, name, "participant1", 0))
         scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.start_height)
         if scenario.task == "bathing":
-            washcloth.Washcloth(scene.model, scene.limb_geom_names).rest_on_limb(scene.data)
+            World().configure_washcloth(scene)
         started = time.perf_counter()
         scene.step(steps)
         walls.append(time.perf_counter() - started)
