@@ -31,8 +31,8 @@ stiffness is swept in experiments/bathing_sweeps.py):
   pressed flat 2.0 kN/m (the old rigid pad: 1.0 kN/m on one joint).
 - MAX_COMPRESSION = 6 mm (half the thickness): textile compression tests (KES-FB3) end at
   4.9 kPa with terry at roughly half its thickness; the rest is fibre and water that does not
-  give way. The stop is MuJoCo's joint limit with the contacts' solref (about 3 kN/m per
-  element, 30x the spring).
+  give way. The stop is MuJoCo's joint limit with STOP_SOLREF (two physics steps; about
+  3 kN/m per element, 30x the spring).
 - RELAXATION_TIME = 0.05 s, damping b = k tau: water squeezed out of the wet cloth is a
   poroelastic delay tau = L^2 mu / (kappa E) with drainage length L ~ 6 mm, water viscosity
   1e-3 Pa s, fabric permeability kappa 1e-10-1e-9 m^2: 0.014-0.14 s; 0.05 s is between.
@@ -45,6 +45,15 @@ stiffness is swept in experiments/bathing_sweeps.py):
   (natural frequency ~7 Hz, overdamped by b) is negligible at the 2 cm/s of a wipe.
 - FRICTION = 0.7: textiles on moist skin, 0.5-0.8 (Gerhardt et al. 2008, J R Soc Interface 5:1317,
   friction of skin against textiles rising with skin hydration); wet skin is at the high end.
+- The element-skin contacts take the cloth's own friction and solref: the element geoms have
+  MuJoCo priority 1 over the limb's capsules (without it MuJoCo takes the larger friction of the
+  two geoms, the limb's default 1.0, and the mean of their solrefs). CONTACT_SOLREF = 12 ms:
+  two physics steps (4 ms) make the elements chatter on the capsules once the wipe starts
+  (measured: a ground-truth arm trial lost and regained contact 16 times in its first 1.2 s and
+  tripped the rate-aware force stop at 0.79 s); 12 ms is the mean of the 4 ms and MuJoCo's
+  default 20 ms that the contacts had before the priority was set, and tests/test_washcloth.py
+  shows the contact still far stiffer than the cloth (each element deflects by the imposed
+  compression to 1 %).
 """
 
 from __future__ import annotations
@@ -56,7 +65,7 @@ import numpy as np
 
 __all__ = [
     "ARMATURE", "BODY", "COLUMNS", "COMPRESSIVE_MODULUS", "ELEMENT_AREA", "ELEMENT_SIZE", "FRICTION", "LENGTH",
-    "MASS", "MAX_COMPRESSION", "MAX_THICKNESS", "RELAXATION_TIME", "ROWS", "THICKNESS", "WIDTH", "Washcloth", "element_centres",
+    "MASS", "MAX_COMPRESSION", "MAX_THICKNESS", "RELAXATION_TIME", "ROWS", "STOP_SOLREF", "THICKNESS", "WIDTH", "Washcloth", "element_centres",
     "element_damping", "element_name", "element_stiffness", "segment_xml",
 ]
 
@@ -86,8 +95,10 @@ ARMATURE = 0.05
 """Armature (kg) of each element's slide: keeps MuJoCo's soft contact much stiffer than the cloth."""
 FRICTION = 0.7
 """Sliding friction of wet terry on skin."""
-CONTACT_SOLREF = (0.004, 1.0)
-"""solref (time constant s, damping ratio) of the element geoms' contacts and of the stop (2 physics steps)."""
+CONTACT_SOLREF = (0.012, 1.0)
+"""solref (time constant s, damping ratio) of the element-skin contacts (the element geoms have priority)."""
+STOP_SOLREF = (0.004, 1.0)
+"""solref of each element's stop, its joint limit (2 physics steps)."""
 
 
 def element_stiffness(modulus: float = COMPRESSIVE_MODULUS, thickness: float = THICKNESS) -> float:
@@ -131,8 +142,8 @@ def segment_xml(indent: str = "          ") -> str:
     head = (
         f'<default class="cloth">\n'
         f'  <joint type="slide" axis="0 0 1" range="0 {MAX_COMPRESSION}" stiffness="{k:.2f}" damping="{b:.3f}" '
-        f'armature="{ARMATURE}" solreflimit="{CONTACT_SOLREF[0]} {CONTACT_SOLREF[1]}"/>\n'
-        f'  <geom type="box" contype="1" conaffinity="2" condim="3" friction="{FRICTION} 0.005 0.0001" '
+        f'armature="{ARMATURE}" solreflimit="{STOP_SOLREF[0]} {STOP_SOLREF[1]}"/>\n'
+        f'  <geom type="box" contype="1" conaffinity="2" condim="3" priority="1" friction="{FRICTION} 0.005 0.0001" '
         f'solref="{CONTACT_SOLREF[0]} {CONTACT_SOLREF[1]}" rgba="0.95 0.95 1 1"/>\n'
         f"</default>"
     )

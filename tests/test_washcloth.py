@@ -85,6 +85,19 @@ def test_the_elements_touch_only_the_limb_and_the_controller_lets_them():
     np.testing.assert_allclose(built.ft_force()[2], transmitted, rtol=0.1, atol=0.1)
 
 
+def test_the_skin_contacts_take_the_cloths_friction_and_solref():
+    built = scene.build_scene("training", "collection_arm", attachment="washcloth")
+    ctrl = control.Controller(built, monitor=control.ForceMonitor(50.0))
+    ctrl.set_target(scene.location_pose(built.limb_capsules_world(), "forearm", 0.008))
+    ctrl.step(1.0)
+    elements = {built.model.geom(washcloth.element_name(i)).id for i in range(washcloth.ROWS * washcloth.COLUMNS)}
+    contacts = [c for c in built.data.contact[: built.data.ncon] if {int(c.geom1), int(c.geom2)} & elements]
+    assert contacts
+    for contact in contacts:  # not the limb's default friction 1.0, nor the mean of the two solrefs
+        assert contact.friction[0] == pytest.approx(washcloth.FRICTION)
+        np.testing.assert_allclose(contact.solref, washcloth.CONTACT_SOLREF)
+
+
 def test_configure_changes_the_stiffness():
     model, _ = _tool_over_a_block()
     cloth = washcloth.Washcloth(model)
