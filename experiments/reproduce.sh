@@ -8,7 +8,8 @@
 #
 # Writes OUT/data/, OUT/models/estimator_{gown,wet_cloth}.pt with their training reports,
 # OUT/evaluate-dressing/ and OUT/evaluate-bathing/ (results.json, results.md, figures), the
-# ground-truth runs (dressing at seeds 0 and 1, bathing), the dressing and bathing sweeps of
+# ground-truth runs (dressing at seeds 0 and 1, bathing), OUT/fault_table.* and OUT/jerk_envelope.*
+# (rerun in full each time: a few minutes), the dressing and bathing sweeps of
 # experiments/sweeps/ (with Ray installed: pip install -e '.[sweep]') and OUT/timings.tsv (wall
 # seconds per step).
 set -euo pipefail
@@ -50,6 +51,10 @@ for seed in 0 1; do
 done
 step "evaluate bathing ground truth" python -m capsim.evaluate bathing --estimator ground-truth --workers "$workers" \
     --out "$out/evaluate-ground-truth-bathing"
+for table in fault_table jerk_envelope; do
+    step "$table" python "experiments/$table.py" --out "$out" --workers "$workers" \
+        --gown-model "$out/models/estimator_gown.pt" --wet-cloth-model "$out/models/estimator_wet_cloth.pt"
+done
 if python -c "import ray" 2>/dev/null; then  # the sweeps need the optional extra .[sweep]
     mkdir -p "$out/sweeps"
     for spec in experiments/sweeps/dressing_*.toml experiments/sweeps/bathing_*.toml; do
