@@ -7,16 +7,18 @@ fraction of the visible powder that each wipe threshold of `capsim.powder.THRESH
 and bathing_sweeps.png (fraction removed against the threshold, one line per cloth value) into
 --out. The wipe rule is passive, so every trial reports all thresholds at once.
 
-Beside the measurements it states the bound the setpoint itself puts on the pressure: with the
+Beside the measurements it states the bounds the setpoint itself puts on the wipe: with the
 sensor exactly at the paper's y_desired p_z = 1 cm over the crown of the limb, a cloth of
 thickness t and modulus E is compressed by t - 1 cm and presses E (t - 1 cm) / t at most
-(`setpoint_pressure`).
+(`setpoint_pressure`), and it reaches the skin only where the limb falls by less than t - 1 cm
+below the crown under the flat plate (`reach_half_width`).
 
     python experiments/bathing_sweeps.py [--sweeps runs/sweeps] [--out experiments/results]
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 import matplotlib
@@ -24,9 +26,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import powder, washcloth  # noqa: E402
+from capsim import human, powder, washcloth  # noqa: E402
 from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 from capsim.policy import BATHING_TARGET  # noqa: E402
+from capsim.trial import SCENARIOS  # noqa: E402
 
 SWEEPS = {
     "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),
@@ -38,6 +41,23 @@ SWEEPS = {
 def setpoint_pressure(thickness: float = washcloth.THICKNESS, modulus: float = washcloth.COMPRESSIVE_MODULUS) -> float:
     """Largest mean pressure (Pa) of the linear cloth with the sensor exactly at y_desired's p_z."""
     return modulus * max(thickness - float(BATHING_TARGET[1]), 0.0) / thickness
+
+
+def reach_half_width(radius: float, thickness: float = washcloth.THICKNESS) -> float:
+    """Arc (m) either side of the top line that the uncompressed cloth under a flat plate reaches
+    on a limb of `radius` with the sensor exactly at y_desired's p_z: where the skin falls by less
+    than t - p_z below the crown, R (1 - cos(s / R)) <= t - p_z."""
+    depth = max(thickness - float(BATHING_TARGET[1]), 0.0)
+    return radius * math.acos(max(1.0 - depth / radius, -1.0))
+
+
+def powdered_radii(scenario: str) -> tuple[float, float]:
+    """Smallest and largest radius (m) of the powdered segments of the scenario's limb over the
+    evaluation participants."""
+    limb = human.pose_limb(SCENARIOS[scenario].pose)
+    radii = [human.get_person(name).segments(limb)[1][index]
+             for name in human.EVALUATION_PARTICIPANTS for index, _, _ in powder.SEGMENTS[limb]]
+    return min(radii), max(radii)
 
 
 def _ordered(curve: dict) -> dict:
@@ -57,19 +77,21 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
                          "max_force_n": r["max_force_n"], "mean_height_cm": r["mean_height_cm"],
                          "removed_at_pa": _ordered(r["powder_removed_at_pa"]),
                          "centre_removed_at_pa": _ordered(r["powder_centre_removed_at_pa"]),
-                         "setpoint_pressure_pa": setpoint_pressure(thickness, modulus)})
+                         "setpoint_pressure_pa": setpoint_pressure(thickness, modulus),
+                         "reach_half_width_m": [reach_half_width(r, thickness) for r in powdered_radii(scenario)]})
     return sorted(rows, key=lambda r: (r["scenario"], r["value"]))
 
 
 def _table(rows: list[dict], label: str, scale: float) -> list[str]:
     thresholds = list(rows[0]["removed_at_pa"])
     lines = [f"| {label} | scenario | success | force stops | mean / max force N | mean p_z cm | setpoint bound Pa | "
-             + " | ".join(f"removed @{t} Pa (band / centre)" for t in thresholds) + " |",
-             "|" + "---|" * (7 + len(thresholds))]
+             "reach bound mm | " + " | ".join(f"removed @{t} Pa (band / centre)" for t in thresholds) + " |",
+             "|" + "---|" * (8 + len(thresholds))]
     for r in rows:
         lines.append(f"| {r['value'] * scale:g} | {r['scenario']} | {r['successes']}/{r['trials']} | {r['force_stops']} | "
                      f"{r['mean_force_n']:.2f} / {r['max_force_n']:.2f} | {r['mean_height_cm']:.2f} | "
                      f"{r['setpoint_pressure_pa']:.0f} | "
+                     + "-".join(f"{1e3 * w:.0f}" for w in r["reach_half_width_m"]) + " | "
                      + " | ".join(f"{r['removed_at_pa'][t]:.2f} / {r['centre_removed_at_pa'][t]:.2f}" for t in thresholds)
                      + " |")
     return lines
@@ -88,7 +110,10 @@ def main(argv: list[str] | None = None) -> int:
           f"remove under each threshold, of the visible band ({100 * powder.BAND_HALF_WIDTH:g} cm either side of the "
           f"top line) and of its centre ({100 * powder.CENTRE_HALF_WIDTH:g} cm either side); at 0 Pa, what the cloth "
           "touched while sliding. 'setpoint bound' is E (t - 1 cm) / t, the most the cloth presses with the sensor "
-          "exactly at the paper's p_z = 1 cm.", ""]
+          "exactly at the paper's p_z = 1 cm; 'reach bound' is how far either side of the top line the "
+          "uncompressed cloth reaches then under the flat plate (R (1 - cos(s / R)) <= t - 1 cm), for the smallest "
+          "and the largest radius of the powdered segments over the participants, against the band's "
+          f"{1e3 * powder.BAND_HALF_WIDTH:g} mm.", ""]
     for name, sweep in load_sweeps(args.sweeps, SWEEPS).items():
         axis, label, scale = SWEEPS[name]
         rows = _rows(sweep, axis)
