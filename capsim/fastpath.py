@@ -35,6 +35,7 @@ import numpy as np
 
 from capsim import layout, resources
 from capsim.circuit import measure
+from capsim.ensemble import Ensemble
 from capsim.geometry import capsule_distance, capsule_distance_grid
 from capsim.meshing import graded_nodes
 
@@ -252,31 +253,10 @@ class Surrogate:
         inputs = features(capsules, self.fitted_with if cloth else None)
         inputs -= self.input_mean
         inputs /= self.input_std
-        x = inputs.reshape(-1, inputs.shape[-1]).astype(np.float32)
-        # All members at once: their first layers side by side, the rest as batched matmuls.
-        # numpy has the lower call overhead for a few poses, torch the faster kernels for many.
-        y = (self._mlp_torch(x) if len(x) > SMALL_BATCH else self._mlp_numpy(x)).astype(float)
+        y = self._ensemble(inputs.reshape(-1, inputs.shape[-1]).astype(np.float32)).astype(float)
         y *= self.output_std
         y += self.output_mean
         return y.reshape(*inputs.shape[:-1], -1)
-
-    def _mlp_numpy(self, x: np.ndarray) -> np.ndarray:
-        (w0, b0), hidden, (wl, bl) = self._stacked_numpy
-        h = np.maximum(x @ w0 + b0, 0.0).reshape(len(x), len(self.members), -1).transpose(1, 0, 2)
-        for w, b in hidden:
-            h = np.maximum(np.matmul(h, w) + b, 0.0)
-        return (np.matmul(h, wl) + bl).mean(axis=0)
-
-    def _mlp_torch(self, x: np.ndarray) -> np.ndarray:
-        import torch
-
-        first, hidden, last = self._stacked
-        with torch.inference_mode():
-            h = torch.addmm(first[1], torch.from_numpy(x), first[0]).relu_()
-            h = h.reshape(len(h), len(self.members), -1).transpose(0, 1)
-            for w, b in hidden:
-                h = torch.baddbmm(b, h, w).relu_()
-            return torch.baddbmm(last[1], h, last[0]).mean(dim=0).numpy()
 
     def maxwell(self, capsules: np.ndarray) -> np.ndarray:
         """The network (..., 7, 7) with the limb (last node) present; complex for the wet cloth."""
@@ -286,27 +266,8 @@ class Surrogate:
         return matrix
 
     @cached_property
-    def _stacked(self) -> tuple:
-        """Single-precision torch weights (the networks were fitted in single precision),
-        stacked over members: first layer (in, members * width), then (members, in, out)."""
-        import torch
-
-        def f32(a: np.ndarray):
-            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
-
-        first = (f32(np.concatenate([m[0][0] for m in self.members], axis=1)),
-                 f32(np.concatenate([m[0][1] for m in self.members])))
-        stack = [
-            (f32(np.stack([m[i][0] for m in self.members])), f32(np.stack([m[i][1] for m in self.members])[:, None, :]))
-            for i in range(1, len(self.members[0]))
-        ]
-        return first, stack[:-1], stack[-1]
-
-    @cached_property
-    def _stacked_numpy(self) -> tuple:
-        """`_stacked` as numpy arrays (sharing the memory)."""
-        (w0, b0), hidden, (wl, bl) = self._stacked
-        return (w0.numpy(), b0.numpy()), [(w.numpy(), b.numpy()) for w, b in hidden], (wl.numpy(), bl.numpy())
+    def _ensemble(self) -> Ensemble:
+        return Ensemble(self.members)
 
     def save(self, path) -> None:
         """Write the surrogate to an .npz file (atomically)."""
@@ -379,8 +340,6 @@ def shipped_surrogate(geometry: str) -> Surrogate:
 
 CHUNK = 2048
 """Poses per vectorised block (keeps the working arrays in cache)."""
-SMALL_BATCH = 64
-"""Up to this many poses the surrogate runs in numpy, beyond it in torch."""
 
 
 LAYOUT_FIELDS = ("ELECTRODE_SIZE", "PITCH_X", "PITCH_Y", "PLATE_SIZE")
