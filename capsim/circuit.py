@@ -15,7 +15,7 @@ import numpy as np
 
 from capsim.constants import N_ELECTRODES
 
-__all__ = ["MODES", "Mode", "Network", "measure"]
+__all__ = ["MODES", "Mode", "Network", "circuit_loading", "loaded_readings", "measure"]
 
 Mode = Literal["grounded", "floating"]
 MODES = ("grounded", "floating")
@@ -76,29 +76,35 @@ def measure(sensor: "capsim.sensor.Sensor", network: np.ndarray, has_limb: bool,
     that is None). The reading is the in-phase charge per volt, Im(I) / omega, at the
     touch-sense frequency; in floating mode it includes the driven pin's own stray capacitance.
     """
+    loading, free = circuit_loading(sensor, network.shape[-1], has_limb, mode)
+    return loaded_readings((network + loading)[..., :free, :free], mode)
+
+
+def loaded_readings(network: np.ndarray, mode: Mode) -> np.ndarray:
+    """`measure` of networks (..., F, F) that carry the circuit's loading (`circuit_loading`),
+    restricted to their free nodes."""
     # With Y = j omega N, every current below is j omega times the same expression in N, so
     # the reading Im(I) / omega is the real part of that expression: the solve stays in N,
     # real without a cloth.
-    k = network.shape[-1]
-    free = k - 1 if has_limb and sensor.body_ground_capacitance is None else k  # an earthed limb is at 0 V
-    n = (network + _loading(sensor, k, has_limb, mode))[..., :free, :free]
     if mode == "floating":
         # Every pin carries its stray; with no current into the floating nodes, the driven
         # electrode's current is 1 / Z_ii of the impedance matrix Z = Y^-1 of all free nodes.
-        return (1.0 / np.diagonal(np.linalg.inv(n), axis1=-2, axis2=-1)[..., :N_ELECTRODES]).real
+        return (1.0 / np.diagonal(np.linalg.inv(network), axis1=-2, axis2=-1)[..., :N_ELECTRODES]).real
     # Neighbours at 0 V: the electrodes' Schur complement over the free (limb) node.
-    schur = n[..., :N_ELECTRODES, :N_ELECTRODES]
-    if free > N_ELECTRODES:
+    schur = network[..., :N_ELECTRODES, :N_ELECTRODES]
+    if network.shape[-1] > N_ELECTRODES:
         rest = slice(N_ELECTRODES, None)
-        schur = schur - n[..., :N_ELECTRODES, rest] @ np.linalg.solve(n[..., rest, rest], n[..., rest, :N_ELECTRODES])
+        schur = schur - network[..., :N_ELECTRODES, rest] @ np.linalg.solve(network[..., rest, rest],
+                                                                             network[..., rest, :N_ELECTRODES])
     electrodes = np.arange(N_ELECTRODES)
     return schur[..., electrodes, electrodes].real
 
 
 @lru_cache(maxsize=64)
-def _loading(sensor: "capsim.sensor.Sensor", k: int, has_limb: bool, mode: Mode) -> np.ndarray:
-    """What the circuit adds to the network's diagonal (K, K): the body's earth coupling on the
-    limb, and in floating mode the pin strays on the electrodes."""
+def circuit_loading(sensor: "capsim.sensor.Sensor", k: int, has_limb: bool, mode: Mode) -> tuple[np.ndarray, int]:
+    """What the circuit adds to a network's diagonal (K, K): the body's earth coupling on the
+    limb, and in floating mode the pin strays on the electrodes; and how many of the nodes are
+    free (an earthed limb is at 0 V)."""
     loading = np.zeros(k)
     if has_limb and sensor.body_ground_capacitance is not None:
         loading[k - 1] = sensor.body_ground_capacitance
@@ -106,4 +112,4 @@ def _loading(sensor: "capsim.sensor.Sensor", k: int, has_limb: bool, mode: Mode)
         loading[:N_ELECTRODES] = sensor.stray_capacitance
     loading = np.diag(loading)
     loading.flags.writeable = False
-    return loading
+    return loading, k - 1 if has_limb and sensor.body_ground_capacitance is None else k

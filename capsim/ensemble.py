@@ -45,7 +45,7 @@ class Ensemble:
         w, b = self.later[-1]
         y = np.matmul(h, w)
         y += b
-        return y.mean(axis=0)
+        return y.sum(axis=0) / self.size  # the same bits as y.mean(axis=0), with less overhead
 
     def _torch_mean(self, x: np.ndarray) -> np.ndarray:
         import torch

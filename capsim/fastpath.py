@@ -12,8 +12,9 @@ they are eliminated exactly at the touch-sense frequency (`capsim.circuit.Networ
 and its surrogate predicts the complex change of that reduced network instead, leaving the
 strays and the body's coupling free there too. The cloth's network is not smooth in the pose:
 a panel's contact with the skin switches on at a distance, so that surrogate also sees the
-cloth's contact pattern, computed by the reference's own rule (`cloth_features`). Weights
-ship in capsim/data/ and load with `allow_pickle=False`.
+cloth's contact pattern, computed by the reference's own rule (`cloth_features`). The inputs
+are computed in `capsim.fastpath_features` (re-exported here), the networks evaluated in
+`capsim.ensemble`. Weights ship in capsim/data/ and load with `allow_pickle=False`.
 
 A fitted file records the parameters it was fitted with (`fit_parameters`: the layout, and for
 the wet cloth the cloth and the frequency); `capacitance` compares them with those of the
@@ -34,159 +35,14 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from capsim import layout, resources
-from capsim.circuit import measure
+from capsim.circuit import circuit_loading, loaded_readings, measure
 from capsim.ensemble import Ensemble
-from capsim.geometry import capsule_distance, capsule_distance_grid
-from capsim.meshing import graded_nodes
+from capsim.fastpath_features import CLOTH_RANGE, cloth_features, features, probe_points  # noqa: F401
+from capsim.geometry import capsule_distance
 
 
 ASINH_SCALE = 1e-15
 """Farads; targets are asinh(value / scale): relative above ~1 fF, absolute below."""
-
-
-def probe_points() -> np.ndarray:
-    """Probe points (P, 3), sensor frame: the plate plane, then three layers below it.
-
-    The set is symmetric under x -> -x and y -> -y, so mirrored layouts map probes onto probes.
-    """
-    layers = [  # (depth, half-extent x, half-extent y, n_x, n_y)
-        (0.0, 0.0575, 0.0425, 7, 5),
-        (-0.025, 0.08, 0.06, 5, 3),
-        (-0.07, 0.12, 0.09, 5, 3),
-        (-0.15, 0.20, 0.15, 3, 3),
-    ]
-    points = []
-    for z, hx, hy, nx, ny in layers:
-        gx, gy = np.meshgrid(np.linspace(-hx, hx, nx), np.linspace(-hy, hy, ny), indexing="ij")
-        points.append(np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)]))
-    return np.concatenate(points)
-
-
-def features(capsules: np.ndarray, cloth: Mapping | None = None) -> np.ndarray:
-    """Surrogate inputs (..., F): the limb's geometry seen from the probes.
-
-    For every probe: the signed distance to the limb surface, log-scaled (cm); for the probes
-    on the plate also the direction to the closest surface point and the radius of the
-    capsule it lies on (local orientation and curvature). With `cloth` (a wet cloth's
-    `fit_parameters`), also the limb seen from that cloth (`cloth_features`).
-    """
-    capsules = np.asarray(capsules, dtype=float)
-    batch = capsules.shape[:-2]
-    flat = capsules.reshape(math.prod(batch), *capsules.shape[-2:])  # (N, M, 7)
-    width = len(_PROBES) + 4 * _N_PLATE
-    out = np.empty((len(flat), width))
-    step = _block(_PROBES, flat)
-    for i in range(0, len(flat), step):
-        _limb_features(flat[i:i + step], out[i:i + step])
-    if cloth is not None:
-        out = np.concatenate([out, cloth_features(flat, cloth)], axis=-1)
-    return out.reshape(*batch, out.shape[-1])
-
-
-def _block(points: np.ndarray, capsules: np.ndarray) -> int:
-    """Limbs (N, M, 7) per block of their distances to `points` (P, 3): ~2^16 distances (the
-    working arrays stay in cache), in multiples of 32 limbs."""
-    return 32 * max(1, 2**11 // (len(points) * max(1, capsules.shape[1])))
-
-
-def _limb_features(capsules: np.ndarray, out: np.ndarray) -> None:
-    """`features` of limbs (N, M, 7), less the cloth's, into `out` (N, F)."""
-    n = len(capsules)
-    surface, t = (a.transpose(2, 1, 0) for a in capsule_distance_grid(_PROBES, capsules))  # (P, M, N)
-    sdf = surface.min(axis=1)
-    # The capsule nearest to each plate probe gives its direction and radius.
-    nearest = surface[:_N_PLATE].argmin(axis=1)  # (plate probes, N)
-    limbs = np.arange(n)
-    closest = capsules.transpose(2, 1, 0)[:, nearest, limbs]  # (7, plate probes, N)
-    along = t[_PLATE_INDEX, nearest, limbs]
-    start = closest[:3]
-    offset = _PLATE_PROBES_T - start - along * (closest[3:6] - start)  # (3, plate probes, N)
-    norm = np.sqrt(np.add.reduce(offset * offset, axis=0))
-    direction = offset / np.clip(norm, 1e-12, np.inf)
-    # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
-    # below it a probe may lie inside the limb, so a signed, log-like asinh.
-    p, q = len(_PROBES), len(_PROBES) + 3 * _N_PLATE
-    out[:, :_N_PLATE] = np.log(np.clip(sdf[:_N_PLATE], 1e-4, np.inf) / 0.01).T
-    out[:, _N_PLATE:p] = np.arcsinh(sdf[_N_PLATE:] / 0.01).T
-    out[:, p:q] = direction.transpose(2, 1, 0).reshape(n, -1)
-    out[:, q:] = np.log(closest[6] / 0.05).T
-
-
-def cloth_features(capsules: np.ndarray, cloth: Mapping) -> np.ndarray:
-    """The wet cloth of `cloth` (its `fit_parameters`) seen from the limbs (N, M, 7): per quad of its mesh, the skin's
-    log distance from the cloth's mid-plane (cm, up to CLOTH_RANGE) and the fraction of its
-    panels at the skin's potential, touching it or pressed onto it (N, 2 Q).
-
-    The cloth sits under the plate, so near it the network follows the distance to the cloth
-    rather than to the plate; and the reference switches a panel's contact on and off at a
-    skin distance (`capsim.layout.cloth_contact`), a step that no smooth function of
-    distances reproduces: the same rule applied here hands the step to the surrogate.
-    """
-    thickness = float(cloth["cloth_thickness"])
-    mesh = _cloth_mesh(thickness, float(cloth["cloth_sheet_resistance"]), tuple(cloth["cloth_divisions"]))
-    quads = len(mesh.centroids) // 2
-    # Far from the cloth: the skin held at CLOTH_RANGE, no contact.
-    out = np.zeros((len(capsules), 2 * quads))
-    out[:, :quads] = np.log(CLOTH_RANGE / 0.01)
-    # The distance is 1-Lipschitz: a limb farther than CLOTH_RANGE + reach from every cover
-    # point is farther than CLOTH_RANGE from every panel.
-    near = np.flatnonzero(_surface_distance(mesh.cover_points, capsules).min(axis=1) <= CLOTH_RANGE + mesh.reach)
-    if len(near) == 0:
-        return out
-    skin_gap = _surface_distance(mesh.centroids[mesh.by_quad], capsules[near])  # (n, panels), quad by quad
-    keep, contact = layout.cloth_contact(skin_gap, np.ones(skin_gap.shape[-1]), thickness,
-                                         float(cloth["cloth_contact_conductance"]))
-    distance = np.log(np.clip(skin_gap, 0.05 * thickness, CLOTH_RANGE) / 0.01)
-    states = np.concatenate([distance, (contact > 0) | ~keep], axis=-1)  # (n, 2 panels)
-    out[near] = 0.5 * (states[:, 0::2] + states[:, 1::2])
-    return out
-
-
-CLOTH_RANGE = 0.04
-"""Metres; farther, the cloth features hold the skin at this distance (the plate's probes see it)."""
-
-
-def _surface_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:
-    """Signed distance (N, P) from points (P, 3) to the union of each limb's capsules (N, M, 7)."""
-    out = np.empty((len(capsules), len(points)))
-    step = _block(points, capsules)
-    for i in range(0, len(capsules), step):
-        out[i:i + step] = capsule_distance_grid(points, capsules[i:i + step])[0].min(axis=1)
-    return out
-
-
-@dataclass(frozen=True)
-class _ClothMesh:
-    centroids: np.ndarray
-    by_quad: np.ndarray
-    """The panels ordered quad by quad of the cloth's mesh, two per quad."""
-    cover_points: np.ndarray
-    """A 5 x 5 grid over the cloth's mid-plane; every centroid lies within `reach` of one."""
-    reach: float
-
-
-@lru_cache(maxsize=4)
-def _cloth_mesh(thickness: float, sheet_resistance: float, divisions: tuple[int, int]) -> _ClothMesh:
-    triangles, _ = layout.cloth_sheet(thickness, sheet_resistance, divisions)
-    centroids = triangles.mean(axis=1)
-    nx, ny = divisions
-    # The sheet's nodes are graded towards its edges (`capsim.meshing.rectangle_sheet`).
-    ix = np.searchsorted(layout.PLATE_SIZE[0] * (graded_nodes(nx) - 0.5), centroids[:, 0]) - 1
-    iy = np.searchsorted(layout.PLATE_SIZE[1] * (graded_nodes(ny) - 0.5), centroids[:, 1]) - 1
-    by_quad = np.argsort(ix * ny + iy, kind="stable")
-    if not np.array_equal(np.bincount(ix * ny + iy, minlength=nx * ny), np.full(nx * ny, 2)):
-        raise RuntimeError("the cloth mesh is not two triangles per quad")
-    lo, hi = centroids.min(axis=0), centroids.max(axis=0)
-    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 5), np.linspace(lo[1], hi[1], 5), indexing="ij")
-    cover = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, centroids[0, 2])])
-    reach = np.linalg.norm(centroids[:, None] - cover[None], axis=-1).min(axis=1).max()
-    return _ClothMesh(centroids, by_quad, cover, float(reach))
-
-
-_PROBES = probe_points()
-_N_PLATE = int(np.count_nonzero(_PROBES[:, 2] == 0.0))  # the plate's probes come first
-_PLATE_PROBES_T = _PROBES[:_N_PLATE].T[:, :, None]  # (3, plate probes, 1)
-_PLATE_INDEX = np.arange(_N_PLATE)[:, None]
 
 
 @lru_cache(maxsize=None)
@@ -252,16 +108,18 @@ class Surrogate:
             raise ValueError("a wet-cloth surrogate needs the record of the cloth it was fitted with")
         inputs = features(capsules, self.fitted_with if cloth else None)
         inputs -= self.input_mean
-        inputs /= self.input_std
-        y = self._ensemble(inputs.reshape(-1, inputs.shape[-1]).astype(np.float32)).astype(float)
-        y *= self.output_std
+        x = np.divide(inputs, self.input_std, out=np.empty(inputs.shape, np.float32))  # single precision
+        y = self._ensemble(x.reshape(-1, x.shape[-1])) * self.output_std
         y += self.output_mean
         return y.reshape(*inputs.shape[:-1], -1)
 
+    def change(self, capsules: np.ndarray) -> np.ndarray:
+        """The limbs' (..., M, 7) change of the network (..., 7, 7), limb last; complex for the wet cloth."""
+        return decode(self.predict(capsules), len(self.free_space) + 1)
+
     def maxwell(self, capsules: np.ndarray) -> np.ndarray:
         """The network (..., 7, 7) with the limb (last node) present; complex for the wet cloth."""
-        k = len(self.free_space) + 1
-        matrix = decode(self.predict(capsules), k)
+        matrix = self.change(capsules)
         matrix[..., :-1, :-1] += self.free_space
         return matrix
 
@@ -436,24 +294,59 @@ def far_field(capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return moved, scale
 
 
+def _surely_within_fit(capsules: np.ndarray) -> bool:
+    """Whether a single limb (1, M, 7) has a surface point surely within FIT_RANGE of the sensor
+    origin, so that `far_field` would leave it; in plain floats, faster than numpy on a few
+    capsules. False for several limbs."""
+    if len(capsules) != 1:
+        return False
+    for x0, y0, z0, x1, y1, z1, radius in capsules[0].tolist():
+        ax, ay, az = x1 - x0, y1 - y0, z1 - z0
+        t = min(max(-(x0 * ax + y0 * ay + z0 * az) / max(ax * ax + ay * ay + az * az, 1e-300), 0.0), 1.0)
+        if math.hypot(x0 + t * ax, y0 + t * ay, z0 + t * az) - radius < FIT_RANGE - 1e-9:  # far above round-off
+            return True
+    return False
+
+
+@dataclass(frozen=True)
+class _Readout:
+    """One sensor's circuit in one mode around a surrogate's network: the free-space readings
+    (6,), and the free space with the circuit's loading over the free nodes (F, F), to which
+    the limbs' change is added."""
+
+    free: np.ndarray
+    loaded: np.ndarray
+    mode: str
+
+    def readings(self, change: np.ndarray) -> np.ndarray:
+        """The readings (N, 6) of networks changed by `change` (N, K, K)."""
+        n = len(self.loaded)
+        return loaded_readings(change[..., :n, :n] + self.loaded, self.mode)
+
+
 @lru_cache(maxsize=64)
-def _free_readings(surrogate: Surrogate, sensor, mode: str) -> np.ndarray:
-    """`sensor`'s readings (6,) in free space through `surrogate`'s network, once `check_fit` passes."""
+def _readout(surrogate: Surrogate, sensor, mode: str) -> _Readout:
+    """`sensor`'s `_Readout` through `surrogate`'s network, once `check_fit` passes."""
     check_fit(surrogate, sensor)
-    readings = measure(sensor, surrogate.free_space, False, mode)
-    readings.flags.writeable = False
-    return readings
+    free = measure(sensor, surrogate.free_space, False, mode)
+    loading, nodes = circuit_loading(sensor, len(surrogate.free_space) + 1, True, mode)
+    loaded = loading.astype(surrogate.free_space.dtype)
+    loaded[:-1, :-1] += surrogate.free_space
+    for a in (free, loaded):
+        a.flags.writeable = False
+    return _Readout(free, loaded[:nodes, :nodes], mode)
 
 
 def _capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
     surrogate = shipped_surrogate(geometry_name(sensor.cover))
-    free = _free_readings(surrogate, sensor, mode)
+    readout = _readout(surrogate, sensor, mode)
     if capsules.shape[-2] == 0:
-        return np.tile(free, (len(capsules), 1))
-    moved, scale = far_field(capsules)
-    readings = measure(sensor, surrogate.maxwell(sensor.effective_capsules(moved)), True, mode)
-    if not np.all(np.isfinite(readings)):
+        return np.tile(readout.free, (len(capsules), 1))
+    moved, scale = (capsules, None) if _surely_within_fit(capsules) else far_field(capsules)
+    readings = readout.readings(surrogate.change(sensor.effective_capsules(moved)))
+    if not np.isfinite(readings).all():
         raise ValueError("a limb pose lies outside the fast path's fitted range (the circuit has no finite "
                          "solution there); use method='reference'")
-    return free + scale[:, None] * (readings - free)
-
+    if moved is capsules:  # none moved
+        return readings
+    return readout.free + scale[:, None] * (readings - readout.free)

@@ -30,9 +30,9 @@ def check_capsules(capsules, *, batched: bool = True, positive_radii: bool = Tru
     capsules = np.asarray(capsules, dtype=float)
     if capsules.ndim < 2 or capsules.shape[-1] != 7 or (not batched and capsules.ndim != 2):
         raise ValueError(f"capsules must have shape ({'..., ' if batched else ''}M, 7), got {capsules.shape}")
-    if not np.all(np.isfinite(capsules)):
+    if not np.isfinite(capsules).all():
         raise ValueError("capsules contain NaN or infinite values")
-    if positive_radii and np.any(capsules[..., 6] <= 0):
+    if positive_radii and (capsules[..., 6] <= 0).any():
         raise ValueError("capsule radii must be positive")
     return capsules
 
@@ -65,43 +65,47 @@ def capsule_distance(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarr
     """
     start, axis, radius = capsules[..., :3], capsules[..., 3:6] - capsules[..., :3], capsules[..., 6]
     offset = points - start
-    length_sq = np.maximum(np.sum(axis * axis, -1), 1e-300)
-    along = np.clip(np.sum(offset * axis, -1) / length_sq, 0.0, 1.0)
+    length_sq = np.maximum((axis * axis).sum(-1), 1e-300)
+    along = np.minimum(np.maximum((offset * axis).sum(-1) / length_sq, 0.0), 1.0)
     closest = offset - along[..., None] * axis
     return along, np.sqrt(np.add.reduce(closest * closest, axis=-1)) - radius
 
 
-def capsule_distance_grid(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def capsule_distance_grid(points: np.ndarray, capsules: np.ndarray,
+                          points_sq: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`capsule_distance` of every point (P, 3) to every capsule of many limbs (N, M, 7), as
-    (distance, t), each (N, M, P): the same quantity arranged for speed (3-4 times faster there).
+    (distance, t), each (M, N, P): the same quantity arranged for speed (3-4 times faster there).
+    `points_sq` are the points' squared norms (P,), where the caller keeps them.
 
     The dot products with the points are one matrix product, in double precision (squares of
     ~0.3 m coordinates are differenced down to millimetres), the rest is elementwise; the
-    result agrees with `capsule_distance` to ~1e-15 m. Both results are transposed views of
-    arrays laid out (P, M, N), so that every step runs along the limbs.
+    result agrees with `capsule_distance` to ~1e-15 m. Every step runs along the points, on
+    contiguous arrays, with each capsule's own terms as a column.
     """
     n, m = capsules.shape[:2]
     flat = np.asarray(capsules, dtype=float).transpose(1, 0, 2).reshape(m * n, 7)
-    a, d = flat[:, :3], flat[:, 3:6] - flat[:, :3]
-    dots = points @ np.concatenate([a, d]).T  # every point . each capsule's start and axis
-    a_dot_p, rel_d = dots[:, : n * m], dots[:, n * m:]
-    length_sq = np.maximum((d * d).sum(axis=1), 1e-30)
-    rel_d -= (a * d).sum(axis=1)  # (p - a) . d
+    ends = np.concatenate([flat[:, :3], flat[:, 3:6] - flat[:, :3]])  # each capsule's start a, then its axis d
+    a, d = ends[: n * m], ends[n * m:]
+    dots = ends @ points.T  # each capsule's start and axis . every point
+    a_dot_p, rel_d = dots[: n * m], dots[n * m:]
+    squares = (ends * ends).sum(axis=1)[:, None]  # |a|^2, then |d|^2
+    length_sq = np.maximum(squares[n * m:], 1e-30)
+    rel_d -= (a * d).sum(axis=1)[:, None]  # (p - a) . d
     a_dot_p *= 2
-    rel_sq = np.subtract((points**2).sum(axis=1)[:, None], a_dot_p, out=a_dot_p)
-    rel_sq += (a * a).sum(axis=1)  # |p - a|^2
+    rel_sq = np.subtract((points**2).sum(axis=1) if points_sq is None else points_sq, a_dot_p, out=a_dot_p)
+    rel_sq += squares[: n * m]  # |p - a|^2
     t = np.divide(rel_d, length_sq)
-    np.clip(t, 0.0, 1.0, out=t)
+    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
     rel_d *= 2
     dist = np.multiply(t, length_sq)
     np.subtract(rel_d, dist, out=dist)
     dist *= t
     np.subtract(rel_sq, dist, out=dist)
-    np.clip(dist, 0.0, np.inf, out=dist)
+    np.maximum(dist, 0.0, out=dist)
     np.sqrt(dist, out=dist)
-    dist -= flat[:, 6]
-    shape = (len(points), m, n)
-    return dist.reshape(shape).transpose(2, 1, 0), t.reshape(shape).transpose(2, 1, 0)
+    dist -= flat[:, 6:]
+    shape = (m, n, len(points))
+    return dist.reshape(shape), t.reshape(shape)
 
 
 def limb_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:
