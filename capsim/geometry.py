@@ -65,8 +65,8 @@ def capsule_distance(points: np.ndarray, capsules: np.ndarray) -> tuple[np.ndarr
     """
     start, axis, radius = capsules[..., :3], capsules[..., 3:6] - capsules[..., :3], capsules[..., 6]
     offset = points - start
-    length_sq = np.maximum((axis * axis).sum(-1), 1e-300)
-    along = np.minimum(np.maximum((offset * axis).sum(-1) / length_sq, 0.0), 1.0)
+    length_sq = np.maximum(np.sum(axis * axis, -1), 1e-300)
+    along = np.clip(np.sum(offset * axis, -1) / length_sq, 0.0, 1.0)
     closest = offset - along[..., None] * axis
     return along, np.sqrt(np.add.reduce(closest * closest, axis=-1)) - radius
 
@@ -91,17 +91,17 @@ def capsule_distance_grid(points: np.ndarray, capsules: np.ndarray,
     squares = (ends * ends).sum(axis=1)[:, None]  # |a|^2, then |d|^2
     length_sq = np.maximum(squares[n * m:], 1e-30)
     rel_d -= (a * d).sum(axis=1)[:, None]  # (p - a) . d
-    a_dot_p *= 2
+    a_dot_p += a_dot_p  # 2 p . a (exact, and faster than a product with a scalar)
     rel_sq = np.subtract((points**2).sum(axis=1) if points_sq is None else points_sq, a_dot_p, out=a_dot_p)
     rel_sq += squares[: n * m]  # |p - a|^2
     t = np.divide(rel_d, length_sq)
-    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
-    rel_d *= 2
+    t.clip(0.0, 1.0, out=t)
+    rel_d += rel_d
     dist = np.multiply(t, length_sq)
     np.subtract(rel_d, dist, out=dist)
     dist *= t
     np.subtract(rel_sq, dist, out=dist)
-    np.maximum(dist, 0.0, out=dist)
+    dist.clip(0.0, np.inf, out=dist)
     np.sqrt(dist, out=dist)
     dist -= flat[:, 6:]
     shape = (m, n, len(points))
