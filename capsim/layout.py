@@ -131,29 +131,33 @@ def plate_clearance(capsules: np.ndarray) -> np.ndarray:
     quadratic, with breaks where |x(t)| or |y(t)| crosses the plate's half size; the minimum
     is at an end, a break, or the vertex of one piece's quadratic, so all are tried.
     """
-    half = np.array(PLATE_SIZE) / 2
     p0 = capsules[..., None, :3]
     d = capsules[..., None, 3:6] - p0
+    # Knots: the ends t = 0, 1 and, between them, the breaks (x or y at -half or +half).
+    knots = np.empty((*capsules.shape[:-1], 6))
+    knots[..., 0], knots[..., 5] = 0.0, 1.0
+    breaks = knots[..., 1:5]
     with np.errstate(divide="ignore", invalid="ignore"):
-        breaks = np.concatenate(
-            [(sign * half[k] - p0[..., k]) / d[..., k] for k in (0, 1) for sign in (-1.0, 1.0)], axis=-1
-        )
-    breaks = np.sort(np.clip(np.nan_to_num(breaks, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0), axis=-1)
-    knots = np.concatenate([np.zeros_like(breaks[..., :1]), breaks, np.ones_like(breaks[..., :1])], axis=-1)
+        np.divide(_PLATE_EDGES - p0[..., 0, [0, 0, 1, 1]], d[..., 0, [0, 0, 1, 1]], out=breaks)
+    np.fmin(np.fmax(breaks, 0.0, out=breaks), 1.0, out=breaks)  # a parallel axis: nan, or +-inf
+    breaks.sort(axis=-1)
     lo, hi = knots[..., :-1], knots[..., 1:]
     mid = p0 + 0.5 * (lo + hi)[..., None] * d
     # On each piece the squared distance is sum_k (u_k + v_k t)^2 over the active coordinates.
-    u, v = np.zeros(mid.shape), np.zeros(mid.shape)
-    for k in (0, 1):
-        side = np.sign(mid[..., k])
-        active = np.abs(mid[..., k]) > half[k]
-        u[..., k] = np.where(active, side * p0[..., k] - half[k], 0.0)
-        v[..., k] = np.where(active, side * d[..., k], 0.0)
+    u, v = np.empty(mid.shape), np.empty(mid.shape)
+    side = np.sign(mid[..., :2])
+    active = np.abs(mid[..., :2]) > _PLATE_HALF
+    u[..., :2] = np.where(active, side * p0[..., :2] - _PLATE_HALF, 0.0)
+    v[..., :2] = np.where(active, side * d[..., :2], 0.0)
     u[..., 2], v[..., 2] = p0[..., 2], d[..., 2]
-    vv = np.sum(v * v, axis=-1)
-    vertex = np.clip(-np.sum(u * v, axis=-1) / np.where(vv > 0, vv, 1.0), lo, hi)
-    candidates = np.concatenate([knots, vertex], axis=-1)
-    point = p0 + candidates[..., None] * d
-    outside = np.maximum(np.abs(point[..., :2]) - half, 0.0)
-    dist = np.sqrt(np.sum(outside**2, axis=-1) + point[..., 2] ** 2)
+    vv = (v * v).sum(axis=-1)
+    vertex = np.minimum(np.maximum(-(u * v).sum(axis=-1) / np.where(vv > 0, vv, 1.0), lo), hi)
+    point = p0 + np.concatenate([knots, vertex], axis=-1)[..., None] * d
+    outside = np.maximum(np.abs(point[..., :2]) - _PLATE_HALF, 0.0)
+    dist = np.sqrt((outside**2).sum(axis=-1) + point[..., 2] ** 2)
     return dist.min(axis=-1) - capsules[..., 6]
+
+
+_PLATE_HALF = np.array(PLATE_SIZE) / 2
+_PLATE_EDGES = np.array([-_PLATE_HALF[0], _PLATE_HALF[0], -_PLATE_HALF[1], _PLATE_HALF[1]])
+"""x = -half, +half, then y = -half, +half."""
