@@ -81,18 +81,20 @@ def _limb_features(capsules: np.ndarray, points: np.ndarray, points_sq: np.ndarr
     sdf, nearest = _nearest(surface)
     nearest = nearest[:, :_N_PLATE].T  # (plate probes, N)
     limbs = np.arange(n)
-    closest = capsules.transpose(2, 1, 0)[:, nearest, limbs]  # (7, plate probes, N)
+    # (7, plate probes, N): `take` lays it out contiguously, and is faster than fancy indexing.
+    closest = np.take(capsules.reshape(-1, 7).T, limbs * capsules.shape[1] + nearest, axis=1)
     along = t[nearest, limbs, _PLATE_INDEX]
     start = closest[:3]
     offset = _PLATE_PROBES_T - start - along * (closest[3:6] - start)  # (3, plate probes, N)
     norm = np.sqrt(np.add.reduce(offset * offset, axis=0))
-    direction = offset / np.maximum(norm, 1e-12)
-    # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
-    # below it a probe may lie inside the limb, so a signed, log-like asinh.
     p, q = len(_PROBES), len(_PROBES) + 3 * _N_PLATE
-    np.log(np.maximum(sdf[:, :_N_PLATE], 1e-4) / 0.01, out=out[:, :_N_PLATE])
-    np.arcsinh(sdf[:, _N_PLATE:p] / 0.01, out=out[:, _N_PLATE:p])
-    out[:, p:q] = direction.transpose(2, 1, 0).reshape(n, -1)
+    np.divide(offset, np.maximum(norm, 1e-12), out=out[:, p:q].reshape(n, _N_PLATE, 3).transpose(2, 1, 0))
+    # On the plate the limb is never touched (sdf > 0) and the readings follow log(gap);
+    # below it a probe may lie inside the limb, so a signed, log-like asinh. (Scaling before
+    # the floor is the same: division by a positive constant keeps the order.)
+    gap = sdf[:, :p] / 0.01
+    np.log(np.maximum(gap[:, :_N_PLATE], 1e-4 / 0.01), out=out[:, :_N_PLATE])
+    np.arcsinh(gap[:, _N_PLATE:], out=out[:, _N_PLATE:p])
     np.log(closest[6].T / 0.05, out=out[:, q:_WIDTH])
     return sdf[:, p:]
 
@@ -141,7 +143,7 @@ def _cloth_features(capsules: np.ndarray, cover: np.ndarray, mesh: _ClothMesh, c
     skin_gap = _surface_distance(mesh.panels, capsules[near], mesh.panels_sq)  # (n, panels), quad by quad
     keep, contact = layout.cloth_contact(skin_gap, np.ones(skin_gap.shape[-1]), thickness,
                                          float(cloth["cloth_contact_conductance"]))
-    distance = np.log(np.minimum(np.maximum(skin_gap, 0.05 * thickness), CLOTH_RANGE) / 0.01)
+    distance = np.log(skin_gap.clip(0.05 * thickness, CLOTH_RANGE) / 0.01)
     states = np.concatenate([distance, (contact > 0) | ~keep], axis=-1)  # (n, 2 panels)
     out[near] = 0.5 * (states[:, 0::2] + states[:, 1::2])
 
