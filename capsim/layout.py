@@ -147,14 +147,16 @@ def plate_clearance(capsules: np.ndarray) -> np.ndarray:
     u, v = np.empty(mid.shape), np.empty(mid.shape)
     side = np.sign(mid[..., :2])
     active = np.abs(mid[..., :2]) > _PLATE_HALF
-    u[..., :2] = np.where(active, side * p0[..., :2] - _PLATE_HALF, 0.0)
-    v[..., :2] = np.where(active, side * d[..., :2], 0.0)
+    # (Products with the masks rather than np.where, which is slow on many capsules.)
+    np.multiply(side * p0[..., :2] - _PLATE_HALF, active, out=u[..., :2])
+    np.multiply(side * d[..., :2], active, out=v[..., :2])
     u[..., 2], v[..., 2] = p0[..., 2], d[..., 2]
     vv = (v * v).sum(axis=-1)
-    vertex = np.minimum(np.maximum(-(u * v).sum(axis=-1) / np.where(vv > 0, vv, 1.0), lo), hi)
+    vertex = np.minimum(np.maximum(-(u * v).sum(axis=-1) / (vv + (vv == 0)), lo), hi)  # vv = 0: a point
     point = p0 + np.concatenate([knots, vertex], axis=-1)[..., None] * d
     outside = np.maximum(np.abs(point[..., :2]) - _PLATE_HALF, 0.0)
-    dist = np.sqrt((outside**2).sum(axis=-1) + point[..., 2] ** 2)
+    outside *= outside
+    dist = np.sqrt(outside[..., 0] + outside[..., 1] + point[..., 2] ** 2)
     return dist.min(axis=-1) - capsules[..., 6]
 
 
