@@ -51,6 +51,8 @@ def features(capsules: np.ndarray, cloth: Mapping | None = None) -> np.ndarray:
     capsules = np.asarray(capsules, dtype=float)
     batch = capsules.shape[:-2]
     flat = capsules.reshape(math.prod(batch), *capsules.shape[-2:])  # (N, M, 7)
+    if flat.shape[1] == 0:
+        raise ValueError("a limb without capsules has no features (free space needs no surrogate)")
     mesh = None if cloth is None else _cloth_mesh_of(cloth)
     # With a cloth, the probes see its cover points too (`_cloth_features`).
     points, points_sq = (_PROBES, _PROBES_SQ) if mesh is None else (mesh.probes_and_cover, mesh.probes_and_cover_sq)
