@@ -25,7 +25,8 @@ class Ensemble:
         self.size = len(members)
         self.first = (f32(np.concatenate([m[0][0] for m in members], axis=1)),
                       f32(np.concatenate([m[0][1] for m in members])))
-        self.later = [(f32(np.stack([m[i][0] for m in members])), f32(np.stack([m[i][1] for m in members])[:, None, :]))
+        self.later = [(f32(np.stack([m[i][0] for m in members])),
+                       f32(np.stack([m[i][1] for m in members])[:, None, :]))
                       for i in range(1, len(members[0]))]
         self._torch = None
 

@@ -130,8 +130,10 @@ def cloth_features(capsules: np.ndarray, cloth: Mapping) -> np.ndarray:
     return out
 
 
-def _cloth_features(capsules: np.ndarray, cover: np.ndarray, mesh: _ClothMesh, cloth: Mapping, out: np.ndarray) -> None:
-    """`cloth_features` into `out` (N, 2 Q), given the limbs' signed distances to the mesh's cover points (N, 25)."""
+def _cloth_features(capsules: np.ndarray, cover: np.ndarray, mesh: _ClothMesh, cloth: Mapping,
+                    out: np.ndarray) -> None:
+    """`cloth_features` into `out` (N, 2 Q), given the limbs' signed distances to the mesh's
+    cover points (N, 25)."""
     quads = len(mesh.panels) // 2
     # Far from the cloth: the skin held at CLOTH_RANGE, no contact.
     out[:, :quads] = np.log(CLOTH_RANGE / 0.01)
