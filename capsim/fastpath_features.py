@@ -104,8 +104,11 @@ def _limb_features(capsules: np.ndarray, points: np.ndarray, points_sq: np.ndarr
 def _nearest(surface: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The least of distances (M, N, P) over the capsules (N, P), and the first capsule giving it.
 
-    Arithmetic rather than `np.where` and `argmin` along the capsules, which are slow here.
+    For a few limbs numpy's reductions need the fewest calls; for many, arithmetic is faster than
+    `argmin` (and `np.where`) along the capsules.
     """
+    if surface.shape[1] <= 8:
+        return np.minimum.reduce(surface, axis=0), surface.argmin(axis=0)
     least, nearest = surface[0], np.zeros(surface.shape[1:], dtype=np.intp)
     for k in range(1, len(surface)):
         nearest = np.maximum(nearest, (surface[k] < least) * k)  # the nearest so far is below k
