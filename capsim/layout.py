@@ -139,7 +139,8 @@ def plate_clearance(capsules: np.ndarray) -> np.ndarray:
     breaks = knots[..., 1:5]
     with np.errstate(divide="ignore", invalid="ignore"):
         np.divide(_PLATE_EDGES - p0[..., 0, [0, 0, 1, 1]], d[..., 0, [0, 0, 1, 1]], out=breaks)
-    np.fmin(np.fmax(breaks, 0.0, out=breaks), 1.0, out=breaks)  # a parallel axis: nan, or +-inf
+    # An axis parallel to an edge divides by zero: fmax/fmin take nan to 0, +-inf to 1 or 0.
+    np.fmin(np.fmax(breaks, 0.0, out=breaks), 1.0, out=breaks)
     breaks.sort(axis=-1)
     lo, hi = knots[..., :-1], knots[..., 1:]
     mid = p0 + 0.5 * (lo + hi)[..., None] * d
@@ -152,7 +153,7 @@ def plate_clearance(capsules: np.ndarray) -> np.ndarray:
     np.multiply(side * d[..., :2], active, out=v[..., :2])
     u[..., 2], v[..., 2] = p0[..., 2], d[..., 2]
     vv = (v * v).sum(axis=-1)
-    vertex = np.minimum(np.maximum(-(u * v).sum(axis=-1) / (vv + (vv == 0)), lo), hi)  # vv = 0: a point
+    vertex = np.minimum(np.maximum(-(u * v).sum(axis=-1) / (vv + (vv == 0)), lo), hi)  # vv = 0: a flat piece
     point = p0 + np.concatenate([knots, vertex], axis=-1)[..., None] * d
     outside = np.maximum(np.abs(point[..., :2]) - _PLATE_HALF, 0.0)
     outside *= outside
