@@ -78,7 +78,7 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
                          "removed_at_pa": _ordered(r["powder_removed_at_pa"]),
                          "centre_removed_at_pa": _ordered(r["powder_centre_removed_at_pa"]),
                          "setpoint_pressure_pa": setpoint_pressure(thickness, modulus),
-                         "reach_half_width_m": [reach_half_width(r, thickness) for r in powdered_radii(scenario)]})
+                         "reach_half_width_m": [reach_half_width(radius, thickness) for radius in powdered_radii(scenario)]})
     return sorted(rows, key=lambda r: (r["scenario"], r["value"]))
 
 
