@@ -25,6 +25,8 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from tqdm import tqdm  # noqa: E402
+
 from capsim import fileio, resources  # noqa: E402
 from capsim.estimator import load_estimator  # noqa: E402
 from capsim.faults import FAULT_NAMES, parse_fault  # noqa: E402
@@ -115,11 +117,9 @@ def main() -> None:
         jobs.append(dict(scenario=name, fault="", estimator="ground-truth", model=model))
         jobs.append(dict(scenario=name, fault="", estimator="model", model=model))
         jobs += [dict(scenario=name, fault=fault, estimator="model", model=model) for fault in FAULT_NAMES]
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers, initializer=_init) as pool:
-            cells = list(ordered_results([pool.submit(_cell, job) for job in jobs]))
-    else:
-        cells = [_cell(job) for job in jobs]
+    with ProcessPoolExecutor(max(args.workers, 1), initializer=_init) as pool:
+        futures = [pool.submit(_cell, job) for job in jobs]
+        cells = list(tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc="fault table"))
     shown = {cover: os.path.relpath(path, Path(__file__).resolve().parent.parent) for cover, path in models.items()}
     fileio.atomic_write_json(args.out / "fault_table.json", {"models": shown, "participant": PARTICIPANT,
                                                              "trial": TRIAL, "seed": SEED, "cells": cells})

@@ -89,13 +89,11 @@ def main() -> None:
     jobs = [dict(scenario=name, estimator="model", model=str(models[scenario.cover]),
                  fault=f"jerk:duration={duration},size={SIZE}", duration_s=duration)
             for name, scenario in SCENARIOS.items() for duration in DURATIONS]
-    bar = tqdm(total=len(jobs), unit="trial", desc="jerk envelope")
-    cells = []
     with ProcessPoolExecutor(max(args.workers, 1), initializer=_init) as pool:
-        for job, cell in zip(jobs, ordered_results([pool.submit(_cell, job) for job in jobs])):
-            cells.append({**cell, "duration_s": job["duration_s"], "peak_speed_m_s": peak_speed(job["duration_s"])})
-            bar.update()
-    bar.close()
+        futures = [pool.submit(_cell, job) for job in jobs]
+        results = tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc="jerk envelope")
+        cells = [{**cell, "duration_s": job["duration_s"], "peak_speed_m_s": peak_speed(job["duration_s"])}
+                 for cell, job in zip(results, jobs)]
     for cell in cells:
         cell.pop("events")
     write_report(args.out, "jerk_envelope", figure(cells), {"size_m": SIZE, "cells": cells}, report(cells))
