@@ -103,23 +103,34 @@ def report(cells: list[dict], models: dict) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def arguments(description: str) -> tuple[argparse.Namespace, dict[str, Path]]:
+    """The command line of the fault experiments (--out, --workers and the model of each cover),
+    and the models by cover."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--gown-model", type=Path, default=resources.model_file("gown"))
     parser.add_argument("--wet-cloth-model", type=Path, default=resources.model_file("wet_cloth"))
     args = parser.parse_args()
-    models = {"gown": args.gown_model, "wet_cloth": args.wet_cloth_model}
+    return args, {"gown": args.gown_model, "wet_cloth": args.wet_cloth_model}
+
+
+def run_cells(jobs: list[dict], workers: int, desc: str) -> list[dict]:
+    """`_cell` of every job, in their order, on `workers` processes, with a progress bar."""
+    with ProcessPoolExecutor(max(workers, 1), initializer=_init) as pool:
+        futures = [pool.submit(_cell, job) for job in jobs]
+        return list(tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc=desc))
+
+
+def main() -> None:
+    args, models = arguments(__doc__.splitlines()[0])
     jobs = []
     for name, scenario in SCENARIOS.items():
         model = str(models[scenario.cover])
         jobs.append(dict(scenario=name, fault="", estimator="ground-truth", model=model))
         jobs.append(dict(scenario=name, fault="", estimator="model", model=model))
         jobs += [dict(scenario=name, fault=fault, estimator="model", model=model) for fault in FAULT_NAMES]
-    with ProcessPoolExecutor(max(args.workers, 1), initializer=_init) as pool:
-        futures = [pool.submit(_cell, job) for job in jobs]
-        cells = list(tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc="fault table"))
+    cells = run_cells(jobs, args.workers, "fault table")
     shown = {cover: os.path.relpath(path, Path(__file__).resolve().parent.parent) for cover, path in models.items()}
     fileio.atomic_write_json(args.out / "fault_table.json", {"models": shown, "participant": PARTICIPANT,
                                                              "trial": TRIAL, "seed": SEED, "cells": cells})

@@ -15,10 +15,7 @@ writes OUT/jerk_envelope.{json,md,png} (about 3 minutes on one core: most trials
 
 from __future__ import annotations
 
-import argparse
 import os
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -26,12 +23,9 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
-from capsim import resources  # noqa: E402
-from capsim.processes import ordered_results  # noqa: E402
 from capsim.trial import SCENARIOS  # noqa: E402
-from fault_table import _cell, _init  # noqa: E402
+from fault_table import arguments, run_cells  # noqa: E402
 from sweep_reports import write_report  # noqa: E402
 
 SIZE = 0.06
@@ -79,21 +73,12 @@ def figure(cells: list[dict]):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
-    parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--gown-model", type=Path, default=resources.model_file("gown"))
-    parser.add_argument("--wet-cloth-model", type=Path, default=resources.model_file("wet_cloth"))
-    args = parser.parse_args()
-    models = {"gown": args.gown_model, "wet_cloth": args.wet_cloth_model}
+    args, models = arguments(__doc__.splitlines()[0])
     jobs = [dict(scenario=name, estimator="model", model=str(models[scenario.cover]),
                  fault=f"jerk:duration={duration},size={SIZE}", duration_s=duration)
             for name, scenario in SCENARIOS.items() for duration in DURATIONS]
-    with ProcessPoolExecutor(max(args.workers, 1), initializer=_init) as pool:
-        futures = [pool.submit(_cell, job) for job in jobs]
-        results = tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc="jerk envelope")
-        cells = [{**cell, "duration_s": job["duration_s"], "peak_speed_m_s": peak_speed(job["duration_s"])}
-                 for cell, job in zip(results, jobs)]
+    cells = [{**cell, "duration_s": job["duration_s"], "peak_speed_m_s": peak_speed(job["duration_s"])}
+             for cell, job in zip(run_cells(jobs, args.workers, "jerk envelope"), jobs)]
     for cell in cells:
         cell.pop("events")
     write_report(args.out, "jerk_envelope", figure(cells), {"size_m": SIZE, "cells": cells}, report(cells))
