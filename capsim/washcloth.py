@@ -171,6 +171,7 @@ class Washcloth:
         self.centres = element_centres()
         self.size = np.array(ELEMENT_SIZE)
         self._element_of_geom = {int(g): i for i, g in enumerate(self.geoms)}
+        self._limb_geom_set = {int(g) for g in self.limb_geoms}
 
     def compressions(self, data: mujoco.MjData) -> np.ndarray:
         """Compression (m) of each element."""
@@ -192,7 +193,7 @@ class Washcloth:
 
     def _limb_contacts(self, data: mujoco.MjData) -> Iterator[tuple[int, int]]:
         """(contact index, element) of each current contact between an element and the limb."""
-        limb = set(int(g) for g in self.limb_geoms)
+        limb = self._limb_geom_set
         for c in range(data.ncon):
             contact = data.contact[c]
             g1, g2 = int(contact.geom1), int(contact.geom2)
