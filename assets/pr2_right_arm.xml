@@ -30,7 +30,9 @@
   low-gain position actuators (kp 150 / 80 / 30 N m/rad at shoulder / elbow / wrist, so a few
   newtons at the tool deflect it by centimetres; effort limits 30 N m shoulder, elbow and
   forearm roll, 10 N m wrist), and gravity compensation on every link, standing in for the
-  PR2's passive spring counterbalance. Joint velocity limits (2.1-3.6 rad/s) are not an MJCF
+  PR2's passive spring counterbalance. These actuator gains are the gain set "soft-pd" of
+  capsim.robot.ARM_GAINS; capsim.control.Controller loads the set a trial names (the lab's
+  PR2 gain sets among them) into the actuators and adds their integral terms. Joint velocity limits (2.1-3.6 rad/s) are not an MJCF
   attribute; capsim.control enforces them.
 
   Collision bits: robot geoms contype=1 conaffinity=2, so they touch human limbs

@@ -19,7 +19,7 @@ import numpy as np
 
 from capsim.geometry import check_pose
 from capsim.ik import SOLVER
-from capsim.robot import FT_SITE, JOINT_VELOCITY_LIMITS, SENSOR_SITE
+from capsim.robot import ARM_GAINS, ARM_JOINTS, DEFAULT_GAINS, FT_SITE, JOINT_VELOCITY_LIMITS, SENSOR_SITE, JointGains
 
 __all__ = ["COLLISION_GAIN", "RETREAT_FORCE", "RETREAT_SPEED", "YIELD_FORCE", "Controller", "ForceMonitor"]
 
@@ -117,6 +117,15 @@ class Controller:
     configuration runs ahead of the compliant arm, as on a position-controlled robot. When the
     `monitor` trips, the targets freeze at the configuration the arm is in and stay there.
 
+    The joint servos are PIDs with `gains` (`capsim.robot.ARM_GAINS`, default the lab's set),
+    loaded into the scene's model as a PR2 controller manager loads a gain set: p and d are the
+    position actuators' kp and kv (MuJoCo integrates them implicitly; the d acts on the joint's
+    velocity, not on the error's), and the integral of each joint's error, i integral(e dt)
+    clamped to +-i_clamp as the PR2's PIDs clamp it, is added to the actuator's target as the
+    offset integral / p. A steady load within the clamps (the cloth pressed on a limb, a sleeve's
+    drag) then no longer deflects the arm once the integral has taken it up. A force stop
+    empties the integral and keeps it empty, so the stopped arm presses on nothing.
+
     With `retreat` (the follower's choice; data collection keeps the plain freeze), the arm yields
     to a contact force, as a force-limited admittance mode on a real arm: every physics step the
     actuators' targets (and the configuration the IK goes on from) move along J^+ v (damped
@@ -143,6 +152,7 @@ class Controller:
         max_speed: float = 0.15,
         max_angular_speed: float = 0.6,
         retreat: bool = False,
+        gains: JointGains | None = None,
     ):
         model = scene.model
         if not all(np.isfinite(v) and v > 0.0 for v in (max_speed, max_angular_speed)):
@@ -190,7 +200,17 @@ class Controller:
         self._site = model.site(SENSOR_SITE).id
         self._ft_site = model.site(FT_SITE).id
         self._dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
-        self._kp = model.actuator_gainprm[:, 0].copy()
+        self.gains = ARM_GAINS[DEFAULT_GAINS] if gains is None else gains
+        order = [ARM_JOINTS.index(model.joint(j).name) for j in model.actuator_trnid[:, 0]]
+        self._kp = np.array(self.gains.p)[order]
+        model.actuator_gainprm[:, 0] = self._kp
+        model.actuator_biasprm[:, 1] = -self._kp
+        model.actuator_biasprm[:, 2] = -np.array(self.gains.d)[order]
+        self._ki = np.array(self.gains.i)[order]
+        self._integral_clamp = np.array(self.gains.i_clamp)[order]
+        self._integrates = bool(np.any(self._ki * self._integral_clamp > 0))
+        self._integral = np.zeros(len(order))
+        """Each joint's integral term (N m)."""
 
     @property
     def halted(self) -> bool:
@@ -228,8 +248,13 @@ class Controller:
                 self._substep = 0
             self._substep += 1
             alpha = self._substep / self._substeps
-            self.scene.data.ctrl[:] = self._ramp_from + alpha * (self._ramp_to - self._ramp_from)
+            servo_target = self._ramp_from + alpha * (self._ramp_to - self._ramp_from)
+            self.scene.data.ctrl[:] = servo_target + self._integral / self._kp
             self.scene.step()
+            if self._integrates and not self.halted:
+                error = servo_target - self.scene.data.qpos[self._actuated]
+                np.clip(self._integral + (timestep * self._ki) * error, -self._integral_clamp, self._integral_clamp,
+                        out=self._integral)
             force = self.scene.ft_force()
             halted = self.halted
             if self.monitor.check(force, self.scene.time) and not halted:
@@ -258,7 +283,8 @@ class Controller:
         self._ramp_to = self._command[self._actuated].copy()
 
     def _halt(self) -> None:
-        """Freeze the position targets at the arm's current configuration."""
+        """Freeze the position targets at the arm's current configuration, the integral emptied."""
+        self._integral[:] = 0.0
         self._command = self.scene.data.qpos.copy()
         self._ramp_from = self._command[self._actuated].copy()
         self._ramp_to = self._ramp_from.copy()

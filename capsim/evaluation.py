@@ -36,6 +36,7 @@ from capsim.policy import (
 from capsim.powder import MIN_PRESSURE
 from capsim.processes import die_with_parent, ordered_results, stop_workers
 from capsim.readout import ReadoutConfig
+from capsim.robot import DEFAULT_GAINS
 from capsim.scene import SLEEVE_RADIUS
 from capsim.sensor import Sensor
 from capsim.trial import SCENARIOS, TASKS, World, check_sensor, run_trial
@@ -108,6 +109,8 @@ class Args:
     """Uncompressed thickness (m) of the bathing washcloth."""
     wipe_pressure: float = MIN_PRESSURE
     """Mean cloth pressure (Pa) that wipes powder off (bathing success)."""
+    arm_gains: str = DEFAULT_GAINS
+    """Gain set of the arm's joint PIDs (capsim.robot.ARM_GAINS): lab, lab-low, pr2 or soft-pd."""
     loop_off: tuple[str, ...] = ()
     """Loop options switched off for an ablation (`capsim.policy.LOOP_OPTIONS`)."""
     fault: tuple[str, ...] = ()
@@ -154,7 +157,8 @@ class Args:
         readout = ReadoutConfig(drift_std_counts=self.drift_pin, gain_drift_std=self.drift_gain)
         return World(motion_period_s=self.motion_period, readout=readout, sleeve_radius_m=self.sleeve_radius,
                      loop=LoopOptions.without(*self.loop_off), cloth_modulus_pa=self.cloth_modulus,
-                     cloth_thickness_m=self.cloth_thickness, wipe_pressure_pa=self.wipe_pressure)
+                     cloth_thickness_m=self.cloth_thickness, wipe_pressure_pa=self.wipe_pressure,
+                     arm_gains=self.arm_gains)
 
     @property
     def cover(self) -> str:

@@ -27,8 +27,8 @@ steady compliance error does not become an offset of the loop. Off: no band.
 In a contact task (bathing, `press_limit` = inf) the band does not bound how far the target leads
 the measured pose *into* the limb (-z of the sensor frame): there the lead is not windup but the
 only way the paper's law can press the cloth through a compliant arm (its force is about the
-arm's stiffness, ~170 N/m at the tool, times the lead), and a 1 cm bound would cap the wiping
-force near 1.7 N whatever the law asks for. What bounds that lead is the force: the arm's yield
+arm's stiffness at the tool, 190-210 N/m with the default gains, times the lead), and a 1 cm bound
+would cap the wiping force near 2 N whatever the law asks for. What bounds that lead is the force: the arm's yield
 (8-14 N, `capsim.control.YIELD_FORCE`) and the 20 N stop.
 
 Roll. The sensor cannot see its roll about the limb axis (a cylinder looks the same from every
@@ -70,6 +70,7 @@ from capsim.geometry import capsules_in_frame, label_pose
 from capsim.monitor import Detection, SensorMonitor
 from capsim.policy import LoopOptions
 from capsim.readout import ReadoutConfig, Teensy
+from capsim.robot import JointGains
 
 __all__ = [
     "ADVANCE_SPEED",
@@ -155,7 +156,8 @@ class Follower:
     `readout` and `seed` of the Teensy; `force_threshold` (N) of the force stop; `time_limit`
     (s) of the traverse after the first window; `avoid_collisions` of the `Controller` (the
     rigid tool and arm keep 5 mm off the limb; the washcloth is meant to touch it); `press_limit`
-    (m) of the anti-windup band towards the limb (module docstring; inf for a contact task).
+    (m) of the anti-windup band towards the limb (module docstring; inf for a contact task);
+    `gains` of the arm's joint PIDs (`capsim.robot.ARM_GAINS`; default the lab's set).
 
     Faults (`capsim.faults`): `faults` are injected, sensor faults into the counts as they are
     read (times after the start of the traverse), a jerk into the scene's limb. `monitor`
@@ -187,6 +189,7 @@ class Follower:
         monitor: SensorMonitor | bool = True,
         retreat: float = 0.05,
         press_limit: float = MAX_LEAD,
+        gains: JointGains | None = None,
     ):
         self.scene = scene
         self.sensor = sensor
@@ -196,6 +199,7 @@ class Follower:
             control_period=CONTROL_PERIOD,
             avoid_collisions=avoid_collisions,
             retreat=True,
+            gains=gains,
         )
         self.teensy = Teensy(ReadoutConfig() if readout is None else readout, seed)
         self.options = options

@@ -19,7 +19,8 @@ target presses into the limb (`Scenario.press_limit`, `capsim.follow`).
 The world (`World`): the human motion's period and amplitude (`capsim.human.Motion`), the
 Teensy readout (`capsim.readout.ReadoutConfig`: noise, per-pin and common drift), the gown
 sleeve's opening, the washcloth's modulus and thickness (`capsim.washcloth`), the wipe
-threshold (`capsim.powder`) and what the loop adds to the paper's law
+threshold (`capsim.powder`), the gain set of the arm's joint PIDs (`capsim.robot.ARM_GAINS`)
+and what the loop adds to the paper's law
 (`capsim.policy.LoopOptions`). Each default states its source where it is defined; sweeps vary
 them.
 
@@ -50,7 +51,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from capsim import human, powder as powders, scene as scenes, washcloth
+from capsim import human, powder as powders, robot, scene as scenes, washcloth
 from capsim.constants import WINDOW
 from capsim.errors import ConfigurationError
 from capsim.faults import Fault, parse_faults
@@ -167,8 +168,12 @@ class World:
     """Uncompressed thickness (m) of the bathing washcloth (`capsim.washcloth`)."""
     wipe_pressure_pa: float = powders.MIN_PRESSURE
     """Mean cloth pressure (Pa) that wipes powder off (`capsim.powder`)."""
+    arm_gains: str = robot.DEFAULT_GAINS
+    """Name of the arm's joint PID gain set (`capsim.robot.ARM_GAINS`)."""
 
     def __post_init__(self) -> None:
+        if self.arm_gains not in robot.ARM_GAINS:
+            raise ValueError(f"unknown arm_gains {self.arm_gains!r}; expected one of {', '.join(robot.ARM_GAINS)}")
         for name in ("motion_period_s", "sleeve_radius_m", "cloth_modulus_pa", "cloth_thickness_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -306,7 +311,8 @@ def run_trial(
                             None if normalisation is None else (normalisation.input_mean, normalisation.input_std))
     follower = Follower(scene, sensor, force_threshold=scenario.force_threshold, seed=rng_seed,
                         readout=world.readout, options=world.loop, faults=faults, monitor=monitor,
-                        retreat=scenario.retreat, press_limit=scenario.press_limit)
+                        retreat=scenario.retreat, press_limit=scenario.press_limit,
+                        gains=robot.ARM_GAINS[world.arm_gains])
     policy = ContourPolicy(estimator, scenario.gains, scenario.desired, options=world.loop)
     powder = Powder(scene, min_pressure=world.wipe_pressure_pa) if scenario.task == "bathing" else None
     sleeve = Sleeve(world.sleeve_radius_m) if scenario.task == "dressing" else None

@@ -26,7 +26,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import human, powder, washcloth  # noqa: E402
+from capsim import human, powder, robot, washcloth  # noqa: E402
 from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 from capsim.policy import BATHING_TARGET  # noqa: E402
 from capsim.trial import SCENARIOS  # noqa: E402
@@ -34,8 +34,13 @@ from capsim.trial import SCENARIOS  # noqa: E402
 SWEEPS = {
     "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),
     "bathing_cloth_modulus": ("cloth_modulus", "compressive modulus (kPa)", 1e-3),
+    "bathing_arm_gains": ("arm_gains", "arm joint gain set", None),
 }
-"""Sweep name -> (its axis, the axis label, the factor from SI to the label's unit)."""
+"""Sweep name -> (its axis, the axis label, the factor from SI to the label's unit; None: a named value)."""
+
+
+def _label(value, scale: float | None) -> str:
+    return str(value) if scale is None else f"{value * scale:g}"
 
 
 def setpoint_pressure(thickness: float = washcloth.THICKNESS, modulus: float = washcloth.COMPRESSIVE_MODULUS) -> float:
@@ -73,7 +78,8 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
         modulus = value if axis == "cloth_modulus" else washcloth.COMPRESSIVE_MODULUS
         for scenario, r in cell["scenarios"].items():
             rows.append({"value": value, "scenario": scenario, "successes": r["successes"], "trials": r["trials"],
-                         "force_stops": r["force_stops"], "mean_force_n": r["mean_force_n"],
+                         "force_stops": r["force_stops"], "fault_stops": r["faults_detected"],
+                         "progress_cm": r["progress_cm"], "mean_force_n": r["mean_force_n"],
                          "max_force_n": r["max_force_n"], "mean_height_cm": r["mean_height_cm"],
                          "removed_at_pa": _ordered(r["powder_removed_at_pa"]),
                          "centre_removed_at_pa": _ordered(r["powder_centre_removed_at_pa"]),
@@ -84,11 +90,13 @@ def _rows(sweep: dict, axis: str) -> list[dict]:
 
 def _table(rows: list[dict], label: str, scale: float) -> list[str]:
     thresholds = list(rows[0]["removed_at_pa"])
-    lines = [f"| {label} | scenario | success | force stops | mean / max force N | mean p_z cm | setpoint bound Pa | "
-             "reach bound mm | " + " | ".join(f"removed @{t} Pa (band / centre)" for t in thresholds) + " |",
-             "|" + "---|" * (8 + len(thresholds))]
+    lines = [f"| {label} | scenario | success | force / fault stops | progress cm | mean / max force N | mean p_z cm | "
+             "setpoint bound Pa | reach bound mm | "
+             + " | ".join(f"removed @{t} Pa (band / centre)" for t in thresholds) + " |",
+             "|" + "---|" * (9 + len(thresholds))]
     for r in rows:
-        lines.append(f"| {r['value'] * scale:g} | {r['scenario']} | {r['successes']}/{r['trials']} | {r['force_stops']} | "
+        lines.append(f"| {_label(r['value'], scale)} | {r['scenario']} | {r['successes']}/{r['trials']} | "
+                     f"{r['force_stops']} / {r['fault_stops']} | {r['progress_cm']:.0f} | "
                      f"{r['mean_force_n']:.2f} / {r['max_force_n']:.2f} | {r['mean_height_cm']:.2f} | "
                      f"{r['setpoint_pressure_pa']:.0f} | "
                      + "-".join(f"{1e3 * w:.0f}" for w in r["reach_half_width_m"]) + " | "
@@ -103,9 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     report = {"default_wipe_pressure_pa": powder.MIN_PRESSURE,
               "default_setpoint_pressure_pa": setpoint_pressure(), "sweeps": {}}
     md = ["# Bathing sweeps (ground-truth estimate)", "",
-          f"Each sweep varies one washcloth parameter with the rest at its default (thickness "
-          f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.washcloth), "
-          "1 trial per participant and value. Success needs every visible particle wiped at the default threshold "
+          f"Each sweep varies one world parameter with the rest at its default (thickness "
+          f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.washcloth; "
+          f"the arm's joint gains '{robot.DEFAULT_GAINS}', capsim.robot.ARM_GAINS), "
+          "1 trial per participant and value; 'progress' is the mean distance travelled along the limb. Success needs every visible particle wiped at the default threshold "
           f"({powder.MIN_PRESSURE:.0f} Pa, 5 mmHg); the 'removed @' columns are the mean fraction the same trials "
           f"remove under each threshold, of the visible band ({100 * powder.BAND_HALF_WIDTH:g} cm either side of the "
           f"top line) and of its centre ({100 * powder.CENTRE_HALF_WIDTH:g} cm either side); at 0 Pa, what the cloth "
@@ -132,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         for ax, scenario in zip(row_axes, scenarios):
             for r in (r for r in report["sweeps"][name]["rows"] if r["scenario"] == scenario):
                 thresholds = [float(t) for t in r["removed_at_pa"]]
-                line, = ax.plot(thresholds, list(r["removed_at_pa"].values()), marker="o", label=f"{r['value'] * scale:g}")
+                line, = ax.plot(thresholds, list(r["removed_at_pa"].values()), marker="o", label=_label(r["value"], scale))
                 ax.plot(thresholds, list(r["centre_removed_at_pa"].values()), linestyle=":", color=line.get_color())
             ax.axvline(powder.MIN_PRESSURE, color="k", linestyle="--", linewidth=0.8)
             ax.set(title=f"{scenario}: {label}\n(solid: the band, dotted: its centre)", xlabel="wipe threshold (Pa)",

@@ -29,6 +29,7 @@ SWEEPS = {
     "dressing_drift_gain": ("drift_gain", "drift common to the pins (fraction)", "model"),
     "dressing_sleeve_ground_truth": ("sleeve_radius", "sleeve opening radius (m)", "ground truth"),
     "dressing_loop_ablation": ("loop_off", "loop option switched off", "model"),
+    "dressing_arm_gains": ("arm_gains", "arm joint gain set (capsim.robot.ARM_GAINS)", "ground truth"),
 }
 """Sweep name -> (its axis, the axis label, the estimator)."""
 METRICS = ("mean_distance_cm", "mean_height_cm", "mean_abs_py_cm", "mae_theta_z_deg", "max_force_n")
@@ -78,9 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         print("no sweep found", file=sys.stderr)
         return 2
 
-    numeric = [n for n in report if report[n]["axis"] != "loop_off"]
-    figure, axes = plt.subplots(1, len(numeric), figsize=(4.2 * len(numeric), 3.4), squeeze=False)
-    for ax, name in zip(axes[0], numeric):
+    plotted = [n for n in report if report[n]["axis"] != "loop_off"]
+    figure, axes = plt.subplots(1, len(plotted), figsize=(4.2 * len(plotted), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], plotted):
         entry = report[name]
         for scenario in sorted({r["scenario"] for r in entry["rows"]}):
             points = sorted((r["value"], r["successes"] / r["trials"]) for r in entry["rows"] if r["scenario"] == scenario)

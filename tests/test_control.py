@@ -117,15 +117,18 @@ def test_controller_brings_the_sensor_to_its_target(dressing):
     assert not controller.halted
 
 
-def test_force_monitor_halts_the_arm_driven_into_the_limb(dressing):
-    controller = control.Controller(dressing, avoid_collisions=False, monitor=control.ForceMonitor(10.0))
+@pytest.mark.parametrize("gains", ["soft-pd", "lab"])
+def test_force_monitor_halts_the_arm_driven_into_the_limb(dressing, gains):
+    controller = control.Controller(dressing, avoid_collisions=False, monitor=control.ForceMonitor(10.0),
+                                    gains=robot.ARM_GAINS[gains])
     controller.set_target(_start(dressing, -0.08))
     timestep = dressing.model.opt.timestep
     for _ in range(3000):
         controller.step(timestep)
         if np.linalg.norm(dressing.ft_force()) > 10.0:
             break
-    # The targets froze on the very physics step on which the force first passed 10 N.
+    # The targets froze on the very physics step on which the force first passed 10 N (and the
+    # integral, where the gains have one, was emptied: the targets are the joint positions).
     assert controller.halted
     assert controller.monitor.trip_time == pytest.approx(dressing.time)
     assert "exceeded the 10 N threshold" in controller.monitor.message
@@ -135,6 +138,33 @@ def test_force_monitor_halts_the_arm_driven_into_the_limb(dressing):
     controller.step(1.0)
     np.testing.assert_array_equal(dressing.data.ctrl, frozen)
     assert np.linalg.norm(dressing.sensor_pose()[:3, 3] - where) < 0.005
+
+
+def _sag_under_a_steady_push(built: scene.Scene, gains: robot.JointGains, seconds: float) -> float:
+    """How far (m) a steady 5 N push down on the palm moves the held tool frame after `seconds`."""
+    controller = control.Controller(built, avoid_collisions=False, gains=gains)
+    controller.step(0.5)
+    start = built.data.site(robot.TOOL_FRAME_SITE).xpos.copy()
+    built.data.xfrc_applied[built.model.body("r_gripper_palm_link").id, :3] = (0.0, 0.0, -5.0)
+    controller.step(seconds)
+    return float(np.linalg.norm(built.data.site(robot.TOOL_FRAME_SITE).xpos - start))
+
+
+def test_a_gain_set_is_loaded_and_its_integral_takes_up_a_steady_load():
+    lab = robot.ARM_GAINS["lab"]
+    without_integral = robot.JointGains(p=lab.p, d=lab.d, i=(0.0,) * 7, i_clamp=(0.0,) * 7, source="")
+    built = scene.build_scene("training", "dressing")
+    control.Controller(built, gains=lab)
+    order = [robot.ARM_JOINTS.index(built.model.joint(j).name) for j in built.model.actuator_trnid[:, 0]]
+    np.testing.assert_array_equal(built.model.actuator_gainprm[:, 0], np.array(lab.p)[order])
+    np.testing.assert_array_equal(built.model.actuator_biasprm[:, 2], -np.array(lab.d)[order])
+    pd_sag = _sag_under_a_steady_push(scene.build_scene("training", "dressing"), without_integral, 6.0)
+    pid_sag = _sag_under_a_steady_push(scene.build_scene("training", "dressing"), lab, 6.0)
+    soft_sag = _sag_under_a_steady_push(scene.build_scene("training", "dressing"), robot.ARM_GAINS["soft-pd"], 6.0)
+    # 5 N down on the palm: 1.7 mm on the lab's gains as a PD, 8 mm on the softer default arm;
+    # the lab's integral terms (p / i = 1-3 s) take the steady load up within seconds.
+    assert 0.001 < pd_sag < soft_sag
+    assert pid_sag < 0.05 * pd_sag
 
 
 def test_collision_avoidance_keeps_the_tool_off_the_limb(dressing):

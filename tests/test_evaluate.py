@@ -92,6 +92,7 @@ def _checkpoint(path, window: int) -> None:
         (["dressing", "--participants", "5"], "--participants"),
         (["dressing", "--estimator", "oracle"], "unknown estimator"),
         (["dressing", "--trials", "x"], "invalid int"),
+        (["dressing", "--arm-gains", "stiff"], "unknown arm_gains 'stiff'"),
     ],
 )
 def test_bad_input_is_one_line_and_status_2(argv, message, tmp_path, capsys):

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim import scene
+from capsim import robot, scene
 
 # The PR2 right-arm chain (PAPER.md): joint, origin offset from the parent, axis, limits.
 CHAIN = [
@@ -153,3 +153,21 @@ def test_tool_loads_alone_with_the_sensor_frame_convention():
     np.testing.assert_allclose(2 * plate.size[:2], [0.115, 0.085])
     assert model.sensor("ft_force").type[0] == mujoco.mjtSensor.mjSENS_FORCE
     assert model.sensor("ft_torque").type[0] == mujoco.mjtSensor.mjSENS_TORQUE
+
+
+def test_the_arm_asset_carries_the_default_gain_set(arm):
+    model, _ = arm
+    gains = robot.ARM_GAINS[robot.DEFAULT_GAINS]
+    order = [robot.ARM_JOINTS.index(model.joint(j).name) for j in model.actuator_trnid[:, 0]]
+    np.testing.assert_array_equal(model.actuator_gainprm[:, 0], np.array(gains.p)[order])
+    np.testing.assert_array_equal(-model.actuator_biasprm[:, 2], np.array(gains.d)[order])
+
+
+def test_every_gain_set_names_its_source_and_rejects_bad_gains():
+    for name, gains in robot.ARM_GAINS.items():
+        assert gains.source and len(gains.p) == len(robot.ARM_JOINTS), name
+    lab = robot.ARM_GAINS["lab"]
+    with pytest.raises(ValueError, match="proportional"):
+        robot.JointGains(p=(0.0,) * 7, d=lab.d, i=lab.i, i_clamp=lab.i_clamp, source="")
+    with pytest.raises(ValueError, match="i_clamp"):
+        robot.JointGains(p=lab.p, d=lab.d, i=lab.i, i_clamp=(1.0,) * 6, source="")

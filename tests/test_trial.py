@@ -53,7 +53,8 @@ def test_the_sleeve_starts_around_the_hand_and_watches_for_both_failures():
 
 @pytest.mark.parametrize("field, value", [("motion_period_s", 0.0), ("sleeve_radius_m", -0.1),
                                           ("motion_amplitude_m", math.nan), ("cloth_modulus_pa", 0.0),
-                                          ("cloth_thickness_m", 0.5), ("wipe_pressure_pa", -1.0)])
+                                          ("cloth_thickness_m", 0.5), ("wipe_pressure_pa", -1.0),
+                                          ("arm_gains", "stiff")])
 def test_world_rejects_impossible_parameters(field, value):
     with pytest.raises(ValueError, match=field):
         trial.World(**{field: value})
