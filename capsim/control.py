@@ -38,8 +38,9 @@ under 1 N, and 8-14 N for bathing, whose wiping force stays under 5 N."""
 RETREAT_FORCE = (0.05, 0.25)
 """The same after a force stop: the tripped arm gets away at full speed from any force that
 remains."""
-RATE_WINDOW = 0.03
-"""Seconds over which `ForceMonitor` measures the force's rate."""
+RATE_WINDOW = 0.05
+"""Seconds over which `ForceMonitor` fits the force's rate: 4-7 periods of the 80-150 Hz chatter of
+the cloth's contacts (measured on the F/T force of ground-truth bathing trials)."""
 
 
 class ForceMonitor:
@@ -47,9 +48,12 @@ class ForceMonitor:
 
     Rate-aware with `lookahead` (s) > 0: it also trips once the force predicted that far ahead
     from its rate, |F| + max(d|F|/dt, 0) * lookahead, exceeds the threshold, so a force rising
-    fast (a limb pushed into the tool) stops the arm before it gets there. The rate is the change
-    over the last RATE_WINDOW (30 ms) of readings, not over one physics step, whose contact chatter
-    would trip it on nothing.
+    fast (a limb pushed into the tool) stops the arm before it gets there. The rate is the
+    least-squares slope of the readings of the last RATE_WINDOW (50 ms; none until the readings
+    span it), not the change over one physics step or between two readings, which the contacts'
+    chatter moves by newtons: on the lab's stiffer arm (`capsim.robot.ARM_GAINS`) a wiping force
+    that never passed 9.4 N was predicted past 20 N by the change over 30 ms (tripping the stop
+    at 8-9 N), by this slope at most to 17 N.
 
     Once tripped it stays tripped (until `reset`), keeps the force and time it tripped at and a
     `message`, and logs the message as a warning.
@@ -78,10 +82,8 @@ class ForceMonitor:
         self._history.append((magnitude, float(time)))
         while len(self._history) > 1 and self._history[1][1] <= time - RATE_WINDOW + 1e-9:
             self._history.popleft()
-        oldest = self._history[0]
-        if self.lookahead > 0.0 and time > oldest[1]:
-            rate = (magnitude - oldest[0]) / (time - oldest[1])
-            predicted = magnitude + max(rate, 0.0) * self.lookahead
+        if self.lookahead > 0.0 and self._history[0][1] <= time - RATE_WINDOW + 1e-9:  # a full window
+            predicted = magnitude + max(self._rate(time), 0.0) * self.lookahead
         if not self.tripped and predicted > self.threshold:
             self.tripped = True
             self.trip_force = magnitude
@@ -91,6 +93,19 @@ class ForceMonitor:
             self.message = f"{what} the {self.threshold:g} N threshold at t = {time:.3f} s; motion halted"
             logger.warning(self.message)
         return self.tripped
+
+    def _rate(self, time: float) -> float:
+        """Least-squares slope (N/s) of the readings in the window (times taken from `time`)."""
+        n, st, stt, sf, stf = 0, 0.0, 0.0, 0.0, 0.0
+        for f, t in self._history:
+            d = t - time
+            n += 1
+            st += d
+            stt += d * d
+            sf += f
+            stf += d * f
+        spread = n * stt - st * st
+        return (n * stf - st * sf) / spread if spread > 0.0 else 0.0
 
     def reset(self) -> None:
         """Re-arm the monitor."""
