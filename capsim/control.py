@@ -79,11 +79,22 @@ class ForceMonitor:
         self.magnitude = magnitude
         self.peak = max(self.peak, magnitude)
         predicted = magnitude
-        self._history.append((magnitude, float(time)))
-        while len(self._history) > 1 and self._history[1][1] <= time - RATE_WINDOW + 1e-9:
-            self._history.popleft()
-        if self.lookahead > 0.0 and self._history[0][1] <= time - RATE_WINDOW + 1e-9:  # a full window
-            predicted = magnitude + max(self._rate(time), 0.0) * self.lookahead
+        time = float(time)
+        history, origin = self._history, self._origin
+        history.append((magnitude, time))
+        d = time - origin
+        st, stt, sf, stf = self._sums
+        st, stt, sf, stf = st + d, stt + d * d, sf + magnitude, stf + d * magnitude
+        start = time - RATE_WINDOW + 1e-9
+        while len(history) > 1 and history[1][1] <= start:
+            f, t = history.popleft()
+            d = t - origin
+            st, stt, sf, stf = st - d, stt - d * d, sf - f, stf - d * f
+        self._sums = (st, stt, sf, stf)
+        if time - origin > 1.0:
+            self._rebase(time)
+        if self.lookahead > 0.0 and history[0][1] <= start:  # the readings span a full window
+            predicted = magnitude + max(self._rate(), 0.0) * self.lookahead
         if not self.tripped and predicted > self.threshold:
             self.tripped = True
             self.trip_force = magnitude
@@ -94,16 +105,16 @@ class ForceMonitor:
             logger.warning(self.message)
         return self.tripped
 
-    def _rate(self, time: float) -> float:
-        """Least-squares slope (N/s) of the readings in the window (times taken from `time`)."""
-        n, st, stt, sf, stf = 0, 0.0, 0.0, 0.0, 0.0
-        for f, t in self._history:
-            d = t - time
-            n += 1
-            st += d
-            stt += d * d
-            sf += f
-            stf += d * f
+    def _rebase(self, time: float) -> None:
+        """Take the window's times from `time` and recompute its sums (bounds their rounding)."""
+        self._origin = time
+        ds = [(t - time, f) for f, t in self._history]
+        self._sums = (sum(d for d, _ in ds), sum(d * d for d, _ in ds), sum(f for _, f in ds), sum(d * f for d, f in ds))
+
+    def _rate(self) -> float:
+        """Least-squares slope (N/s) of the readings in the window."""
+        n = len(self._history)
+        st, stt, sf, stf = self._sums
         spread = n * stt - st * st
         return (n * stf - st * sf) / spread if spread > 0.0 else 0.0
 
@@ -114,6 +125,9 @@ class ForceMonitor:
         self.trip_time: float | None = None
         self.message: str | None = None
         self._history: deque[tuple[float, float]] = deque()
+        self._origin = 0.0
+        self._sums = (0.0, 0.0, 0.0, 0.0)
+        """Sums over the window of d, d^2, |F| and d |F|, d = time - _origin."""
         self.magnitude = 0.0
         """The last force magnitude (N) read."""
         self.peak = 0.0
@@ -264,7 +278,7 @@ class Controller:
             self._substep += 1
             alpha = self._substep / self._substeps
             servo_target = self._ramp_from + alpha * (self._ramp_to - self._ramp_from)
-            self.scene.data.ctrl[:] = servo_target + self._integral / self._kp
+            self.scene.data.ctrl[:] = servo_target + self._integral / self._kp if self._integrates else servo_target
             self.scene.step()
             if self._integrates and not self.halted:
                 error = servo_target - self.scene.data.qpos[self._actuated]
