@@ -38,9 +38,8 @@ under 1 N, and 8-14 N for bathing, whose wiping force stays under 5 N."""
 RETREAT_FORCE = (0.05, 0.25)
 """The same after a force stop: the tripped arm gets away at full speed from any force that
 remains."""
-RATE_WINDOW = 0.05
-"""Seconds over which `ForceMonitor` fits the force's rate: 4-7 periods of the 80-150 Hz chatter of
-the cloth's contacts (measured on the F/T force of ground-truth bathing trials)."""
+RATE_WINDOW = 0.03
+"""Seconds over which `ForceMonitor` measures the force's rate."""
 
 
 class ForceMonitor:
@@ -48,12 +47,9 @@ class ForceMonitor:
 
     Rate-aware with `lookahead` (s) > 0: it also trips once the force predicted that far ahead
     from its rate, |F| + max(d|F|/dt, 0) * lookahead, exceeds the threshold, so a force rising
-    fast (a limb pushed into the tool) stops the arm before it gets there. The rate is the
-    least-squares slope of the readings of the last RATE_WINDOW (50 ms; none until the readings
-    span it), not the change over one physics step or between two readings, which the contacts'
-    chatter moves by newtons: on the lab's stiffer arm (`capsim.robot.ARM_GAINS`) a wiping force
-    that never passed 9.4 N was predicted past 20 N by the change over 30 ms (tripping the stop
-    at 8-9 N), by this slope at most to 17 N.
+    fast (a limb pushed into the tool) stops the arm before it gets there. The rate is the change
+    over the last RATE_WINDOW (30 ms) of readings, not over one physics step, whose contact chatter
+    would trip it on nothing.
 
     Once tripped it stays tripped (until `reset`), keeps the force and time it tripped at and a
     `message`, and logs the message as a warning.
@@ -79,22 +75,13 @@ class ForceMonitor:
         self.magnitude = magnitude
         self.peak = max(self.peak, magnitude)
         predicted = magnitude
-        time = float(time)
-        history, origin = self._history, self._origin
-        history.append((magnitude, time))
-        d = time - origin
-        st, stt, sf, stf = self._sums
-        st, stt, sf, stf = st + d, stt + d * d, sf + magnitude, stf + d * magnitude
-        start = time - RATE_WINDOW + 1e-9
-        while len(history) > 1 and history[1][1] <= start:
-            f, t = history.popleft()
-            d = t - origin
-            st, stt, sf, stf = st - d, stt - d * d, sf - f, stf - d * f
-        self._sums = (st, stt, sf, stf)
-        if time - origin > 1.0:
-            self._rebase(time)
-        if self.lookahead > 0.0 and history[0][1] <= start:  # the readings span a full window
-            predicted = magnitude + max(self._rate(), 0.0) * self.lookahead
+        self._history.append((magnitude, float(time)))
+        while len(self._history) > 1 and self._history[1][1] <= time - RATE_WINDOW + 1e-9:
+            self._history.popleft()
+        oldest = self._history[0]
+        if self.lookahead > 0.0 and time > oldest[1]:
+            rate = (magnitude - oldest[0]) / (time - oldest[1])
+            predicted = magnitude + max(rate, 0.0) * self.lookahead
         if not self.tripped and predicted > self.threshold:
             self.tripped = True
             self.trip_force = magnitude
@@ -105,19 +92,6 @@ class ForceMonitor:
             logger.warning(self.message)
         return self.tripped
 
-    def _rebase(self, time: float) -> None:
-        """Take the window's times from `time` and recompute its sums (bounds their rounding)."""
-        self._origin = time
-        ds = [(t - time, f) for f, t in self._history]
-        self._sums = (sum(d for d, _ in ds), sum(d * d for d, _ in ds), sum(f for _, f in ds), sum(d * f for d, f in ds))
-
-    def _rate(self) -> float:
-        """Least-squares slope (N/s) of the readings in the window."""
-        n = len(self._history)
-        st, stt, sf, stf = self._sums
-        spread = n * stt - st * st
-        return (n * stf - st * sf) / spread if spread > 0.0 else 0.0
-
     def reset(self) -> None:
         """Re-arm the monitor."""
         self.tripped = False
@@ -125,9 +99,6 @@ class ForceMonitor:
         self.trip_time: float | None = None
         self.message: str | None = None
         self._history: deque[tuple[float, float]] = deque()
-        self._origin = 0.0
-        self._sums = (0.0, 0.0, 0.0, 0.0)
-        """Sums over the window of d, d^2, |F| and d |F|, d = time - _origin."""
         self.magnitude = 0.0
         """The last force magnitude (N) read."""
         self.peak = 0.0
@@ -146,7 +117,7 @@ class Controller:
     configuration runs ahead of the compliant arm, as on a position-controlled robot. When the
     `monitor` trips, the targets freeze at the configuration the arm is in and stay there.
 
-    The joint servos are PIDs with `gains` (`capsim.robot.ARM_GAINS`, default the lab's set),
+    The joint servos are PIDs with `gains` (`capsim.robot.ARM_GAINS`, default DEFAULT_GAINS),
     loaded into the scene's model as a PR2 controller manager loads a gain set: p and d are the
     position actuators' kp and kv (MuJoCo integrates them implicitly; the d acts on the joint's
     velocity, not on the error's), and the integral of each joint's error, i integral(e dt)

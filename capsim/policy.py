@@ -21,6 +21,10 @@ for an ablation):
   outputs outside it are extrapolation, so the commanded label y_hat + u is clipped to S (in the
   limb frame, where S is defined: a clamp of the heading around the start would forbid the
   paper's 30 deg turn at the elbow and the 90 deg of the bathing arm). Off: no clipping.
+- A force stop that looks ahead (`rate_aware_stop`): the paper stops at the force threshold; a
+  limb pushed into the tool gets there faster than a stop can act, so the stop also trips on the
+  force predicted one control period ahead from its rate (`capsim.control.ForceMonitor`). Off:
+  the paper's plain threshold.
 
 Estimators (`PoseEstimator`): `Model` (the trained network), `HeightOnly` (the single-electrode
 baseline), `GroundTruth` (the scene's label: an upper bound) and `OpenLoop` (no sensing).
@@ -72,6 +76,9 @@ class LoopOptions:
     """de/dt is the least-squares slope of the errors over the last 0.5 s (5 ticks)."""
     limit_to_range: bool = True
     """The commanded label y_hat + u is clipped to the training range S."""
+    rate_aware_stop: bool = True
+    """The force stop also trips on the force predicted 0.1 s ahead from its rate
+    (`capsim.control.ForceMonitor`, applied by `capsim.follow.Follower`). Off: the paper's plain threshold."""
 
     @classmethod
     def without(cls, *names: str) -> LoopOptions:
@@ -82,7 +89,7 @@ class LoopOptions:
         return cls(**{n: False for n in names})
 
 
-LOOP_OPTIONS = ("anti_windup", "rate_filter", "limit_to_range")
+LOOP_OPTIONS = ("anti_windup", "rate_filter", "limit_to_range", "rate_aware_stop")
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ SWEEPS = {
     "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),
     "bathing_cloth_modulus": ("cloth_modulus", "compressive modulus (kPa)", 1e-3),
     "bathing_arm_gains": ("arm_gains", "arm joint gain set", None),
+    "bathing_arm_gains_plain_stop": ("arm_gains", "arm joint gain set, the plain 20 N stop", None),
 }
 """Sweep name -> (its axis, the axis label, the factor from SI to the label's unit; None: a named value)."""
 

@@ -188,3 +188,13 @@ def test_follower_rejects_bad_actions():
     follower.start()
     with pytest.raises(ValueError, match="4 finite"):
         follower.act(np.array([np.nan, 0.0, 0.0, 0.0]))
+
+
+def test_the_rate_aware_stop_is_a_loop_option():
+    for options, lookahead in ((policies.LoopOptions(), follow.FORCE_LOOKAHEAD),
+                               (policies.LoopOptions.without("rate_aware_stop"), 0.0)):
+        built = scene.build_scene("participant1", "dressing", start_height=0.05)
+        follower = follow.Follower(built, Sensor(cover="gown"), force_threshold=10.0, seed=0, options=options)
+        assert follower.controller.monitor.lookahead == 0.0  # the first window holds the start
+        follower.start()
+        assert follower.controller.monitor.lookahead == lookahead
