@@ -11,6 +11,7 @@ detections.
 
     python experiments/fault_table.py [--out experiments/results] [--workers 1]
         [--gown-model assets/estimator_gown.pt] [--wet-cloth-model assets/estimator_wet_cloth.pt]
+        [--arm-gains soft-pd]
 
 writes OUT/fault_table.json and OUT/fault_table.md (about 5 minutes on one core). Rerun the
 same command after a model is replaced.
@@ -32,8 +33,9 @@ from capsim.estimator import load_estimator  # noqa: E402
 from capsim.faults import FAULT_NAMES, parse_fault  # noqa: E402
 from capsim.policy import GroundTruth, Model  # noqa: E402
 from capsim.processes import die_with_parent, ordered_results  # noqa: E402
+from capsim.robot import ARM_GAINS, DEFAULT_GAINS  # noqa: E402
 from capsim.sensor import Sensor  # noqa: E402
-from capsim.trial import SCENARIOS, run_trial  # noqa: E402
+from capsim.trial import SCENARIOS, World, run_trial  # noqa: E402
 
 PARTICIPANT, TRIAL, SEED = "participant1", 0, 0
 KEYS = ("success", "stop", "max_force_n", "peak_force_n", "fault_detected", "detection_check", "detection_latency_s",
@@ -51,7 +53,7 @@ def _cell(job: dict) -> dict:
         estimator = GroundTruth()
     faults = [job["fault"]] if job["fault"] else []
     metrics = run_trial(scenario, PARTICIPANT, TRIAL, estimator, sensor=Sensor(cover=scenario.cover), seed=SEED,
-                        faults=faults)["metrics"]
+                        faults=faults, world=World(arm_gains=job["arm_gains"]))["metrics"]
     limit = scenario.force_threshold + 1.0
     return {"scenario": job["scenario"], "fault": parse_fault(job["fault"]).describe() if job["fault"] else "none",
             "estimator": job["estimator"], "limit_n": limit,
@@ -67,7 +69,7 @@ def _number(value, digits=2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
-def report(cells: list[dict], models: dict) -> str:
+def report(cells: list[dict], models: dict, arm_gains: str) -> str:
     faulty = [c for c in cells if c["fault"] != "none"]
     clean = [c for c in cells if c["fault"] == "none"]
     sensor = [c for c in faulty if not c["fault"].startswith("jerk")]
@@ -76,6 +78,7 @@ def report(cells: list[dict], models: dict) -> str:
         "",
         f"One trial per cell ({PARTICIPANT}, trial {TRIAL}, seed {SEED}), the shipped models: "
         + ", ".join(f"{cover} `{path}`" for cover, path in models.items())
+        + f"; the arm's joint gains `{arm_gains}` (`capsim.robot.ARM_GAINS`)"
         + ". Faults at their defaults (`capsim.faults`), 5 s into the traverse. Force: the largest of the 100 Hz "
         "F/T samples and the peak over every 2 ms physics step, against the force threshold + 1 N (11 N "
         "dressing, 21 N bathing). `python experiments/fault_table.py` writes this file and fault_table.json.",
@@ -104,21 +107,23 @@ def report(cells: list[dict], models: dict) -> str:
 
 
 def arguments(description: str) -> tuple[argparse.Namespace, dict[str, Path]]:
-    """The command line of the fault experiments (--out, --workers and the model of each cover),
-    and the models by cover."""
+    """The command line of the fault experiments (--out, --workers, the model of each cover and the
+    arm's gain set), and the models by cover."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--gown-model", type=Path, default=resources.model_file("gown"))
     parser.add_argument("--wet-cloth-model", type=Path, default=resources.model_file("wet_cloth"))
+    parser.add_argument("--arm-gains", choices=list(ARM_GAINS), default=DEFAULT_GAINS)
     args = parser.parse_args()
     return args, {"gown": args.gown_model, "wet_cloth": args.wet_cloth_model}
 
 
-def run_cells(jobs: list[dict], workers: int, desc: str) -> list[dict]:
-    """`_cell` of every job, in their order, on `workers` processes, with a progress bar."""
+def run_cells(jobs: list[dict], workers: int, desc: str, arm_gains: str) -> list[dict]:
+    """`_cell` of every job with the arm's gain set `arm_gains`, in their order, on `workers`
+    processes, with a progress bar."""
     with ProcessPoolExecutor(max(workers, 1), initializer=_init) as pool:
-        futures = [pool.submit(_cell, job) for job in jobs]
+        futures = [pool.submit(_cell, {**job, "arm_gains": arm_gains}) for job in jobs]
         return list(tqdm(ordered_results(futures), total=len(jobs), unit="trial", desc=desc))
 
 
@@ -130,12 +135,14 @@ def main() -> None:
         jobs.append(dict(scenario=name, fault="", estimator="ground-truth", model=model))
         jobs.append(dict(scenario=name, fault="", estimator="model", model=model))
         jobs += [dict(scenario=name, fault=fault, estimator="model", model=model) for fault in FAULT_NAMES]
-    cells = run_cells(jobs, args.workers, "fault table")
+    cells = run_cells(jobs, args.workers, "fault table", args.arm_gains)
     shown = {cover: os.path.relpath(path, Path(__file__).resolve().parent.parent) for cover, path in models.items()}
-    fileio.atomic_write_json(args.out / "fault_table.json", {"models": shown, "participant": PARTICIPANT,
-                                                             "trial": TRIAL, "seed": SEED, "cells": cells})
-    fileio.atomic_write_text(args.out / "fault_table.md", report(cells, shown))
-    print(report(cells, shown))
+    fileio.atomic_write_json(args.out / "fault_table.json", {"models": shown, "arm_gains": args.arm_gains,
+                                                             "participant": PARTICIPANT, "trial": TRIAL, "seed": SEED,
+                                                             "cells": cells})
+    text = report(cells, shown, args.arm_gains)
+    fileio.atomic_write_text(args.out / "fault_table.md", text)
+    print(text)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ every 2 ms physics step against the threshold + 1 N.
 
     python experiments/jerk_envelope.py [--out experiments/results] [--workers 1]
         [--gown-model assets/estimator_gown.pt] [--wet-cloth-model assets/estimator_wet_cloth.pt]
+        [--arm-gains soft-pd]
 
 writes OUT/jerk_envelope.{json,md,png} (about 3 minutes on one core: most trials end at the force stop).
 """
@@ -37,12 +38,13 @@ def peak_speed(duration: float) -> float:
     return 1.875 * SIZE / duration
 
 
-def report(cells: list[dict]) -> list[str]:
+def report(cells: list[dict], arm_gains: str) -> list[str]:
     lines = [
         "# Jerk envelope",
         "",
         f"The limb jerked {100 * SIZE:.0f} cm toward the sensor 5 s into the traverse, over 0.1-0.8 s; the shipped "
-        "model of each scenario's cover; participant 1, trial 0, seed 0. `python experiments/jerk_envelope.py` "
+        f"model of each scenario's cover; the arm's joint gains `{arm_gains}`; participant 1, trial 0, seed 0. "
+        "`python experiments/jerk_envelope.py` "
         "writes this file, jerk_envelope.json and jerk_envelope.png.",
         "",
         "| scenario | duration s | peak limb speed m/s | stop | max force N (100 Hz) | peak force N (500 Hz) | limit N |",
@@ -78,10 +80,11 @@ def main() -> None:
                  fault=f"jerk:duration={duration},size={SIZE}", duration_s=duration)
             for name, scenario in SCENARIOS.items() for duration in DURATIONS]
     cells = [{**cell, "duration_s": job["duration_s"], "peak_speed_m_s": peak_speed(job["duration_s"])}
-             for cell, job in zip(run_cells(jobs, args.workers, "jerk envelope"), jobs)]
+             for cell, job in zip(run_cells(jobs, args.workers, "jerk envelope", args.arm_gains), jobs)]
     for cell in cells:
         cell.pop("events")
-    write_report(args.out, "jerk_envelope", figure(cells), {"size_m": SIZE, "cells": cells}, report(cells))
+    write_report(args.out, "jerk_envelope", figure(cells), {"size_m": SIZE, "arm_gains": args.arm_gains, "cells": cells},
+                 report(cells, args.arm_gains))
 
 if __name__ == "__main__":
     main()
