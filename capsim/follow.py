@@ -27,9 +27,9 @@ steady compliance error does not become an offset of the loop. Off: no band.
 In a contact task (bathing, `press_limit` = inf) the band does not bound how far the target leads
 the measured pose *into* the limb (-z of the sensor frame): there the lead is not windup but the
 only way the paper's law can press the cloth through a compliant arm (its force is about the
-arm's stiffness at the tool, 190-210 N/m with the default gains, times the lead), and a 1 cm bound
-would cap the wiping force near 2 N whatever the law asks for. What bounds that lead is the force: the arm's yield
-(8-14 N, `capsim.control.YIELD_FORCE`) and the 20 N stop.
+arm's stiffness at the tool, 190-210 N/m with the default gains, times the lead), and a 1 cm
+bound would cap the wiping force near 2 N whatever the law asks for. What bounds that lead is
+the force: the arm's yield (8-14 N, `capsim.control.YIELD_FORCE`) and the 20 N stop.
 
 Roll. The sensor cannot see its roll about the limb axis (a cylinder looks the same from every
 side), and the four actions do not set it: yawing about the normal of a pitched sensor (up a
@@ -157,7 +157,7 @@ class Follower:
     (s) of the traverse after the first window; `avoid_collisions` of the `Controller` (the
     rigid tool and arm keep 5 mm off the limb; the washcloth is meant to touch it); `press_limit`
     (m) of the anti-windup band towards the limb (module docstring; inf for a contact task);
-    `gains` of the arm's joint PIDs (`capsim.robot.ARM_GAINS`; default the lab's set).
+    `gains` of the arm's joint PIDs (`capsim.robot.ARM_GAINS`; default `robot.DEFAULT_GAINS`).
 
     Faults (`capsim.faults`): `faults` are injected, sensor faults into the counts as they are
     read (times after the start of the traverse), a jerk into the scene's limb. `monitor`
