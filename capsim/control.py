@@ -40,11 +40,6 @@ RETREAT_FORCE = (0.05, 0.25)
 remains."""
 RATE_WINDOW = 0.03
 """Seconds over which `ForceMonitor` measures the force's rate."""
-PREDICTED_READINGS = 2
-"""Consecutive readings whose predicted force must pass the threshold before the rate-aware stop
-trips: the contacts' chatter puts single readings newtons off their neighbours (on the lab's
-stiffer arm, `capsim.robot.ARM_GAINS`, 15 of the 16 false predictions over 20 N in two
-ground-truth bathing trials lasted one reading), a limb pushing into the tool keeps it rising."""
 
 
 class ForceMonitor:
@@ -54,8 +49,7 @@ class ForceMonitor:
     from its rate, |F| + max(d|F|/dt, 0) * lookahead, exceeds the threshold, so a force rising
     fast (a limb pushed into the tool) stops the arm before it gets there. The rate is the change
     over the last RATE_WINDOW (30 ms) of readings, not over one physics step, whose contact chatter
-    would trip it on nothing, and the prediction must pass the threshold on PREDICTED_READINGS
-    consecutive readings (the force itself trips it at once).
+    would trip it on nothing.
 
     Once tripped it stays tripped (until `reset`), keeps the force and time it tripped at and a
     `message`, and logs the message as a warning.
@@ -88,8 +82,7 @@ class ForceMonitor:
         if self.lookahead > 0.0 and time > oldest[1]:
             rate = (magnitude - oldest[0]) / (time - oldest[1])
             predicted = magnitude + max(rate, 0.0) * self.lookahead
-        self._predicted_over = self._predicted_over + 1 if predicted > self.threshold else 0
-        if not self.tripped and (magnitude > self.threshold or self._predicted_over >= PREDICTED_READINGS):
+        if not self.tripped and predicted > self.threshold:
             self.tripped = True
             self.trip_force = magnitude
             self.trip_time = float(time)
@@ -106,7 +99,6 @@ class ForceMonitor:
         self.trip_time: float | None = None
         self.message: str | None = None
         self._history: deque[tuple[float, float]] = deque()
-        self._predicted_over = 0
         self.magnitude = 0.0
         """The last force magnitude (N) read."""
         self.peak = 0.0

@@ -89,14 +89,8 @@ def test_the_rate_aware_monitor_trips_on_a_steady_rise():
     for t in np.arange(0.0, 0.2, dt):  # 5 N rising at 100 N/s: 10 N now is 20 N in 100 ms
         if rising.check(np.array([0.0, 0.0, 5.0 + 100.0 * t]), t):
             break
-    assert rising.trip_force == pytest.approx(10.0, abs=0.45)
+    assert rising.trip_force == pytest.approx(10.0, abs=0.25)
     assert "rising to" in rising.message
-    # One reading 4 N above a steady 8 N predicts 25 N (a rate of 133 N/s) but is not a rise;
-    # two in a row are.
-    spike = control.ForceMonitor(threshold=20.0, lookahead=0.1)
-    forces = [8.0] * 30 + [12.0] + [8.0] * 30 + [12.0, 12.0]
-    tripped = [spike.check(np.array([0.0, 0.0, f]), k * dt) for k, f in enumerate(forces)]
-    assert not any(tripped[:-1]) and tripped[-1]
 
 
 def test_force_monitor_rejects_bad_input():
