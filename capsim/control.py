@@ -66,9 +66,10 @@ class ForceMonitor:
 
     def check(self, force: np.ndarray, time: float) -> bool:
         """Take one force reading (3,) in N at `time` (s); returns whether the monitor has tripped."""
-        if np.shape(force) != (3,):
+        array = isinstance(force, np.ndarray)
+        if (force.shape if array else np.shape(force)) != (3,):
             raise ValueError(f"a force reading is 3 finite numbers in newtons, got {force!r}")
-        fx, fy, fz = (float(f) for f in force)
+        fx, fy, fz = (float(f) for f in (force.tolist() if array else force))  # tolist: fewer numpy calls
         magnitude = math.sqrt(fx * fx + fy * fy + fz * fz)
         if not math.isfinite(magnitude):
             raise ValueError(f"a force reading is 3 finite numbers in newtons, got {force!r}")
@@ -242,6 +243,8 @@ class Controller:
         steps = self._substeps if duration is None else duration / timestep
         if not (np.isfinite(steps) and steps >= 0.0 and abs(steps - round(steps)) < 1e-6):
             raise ValueError(f"duration must be a non-negative multiple of the physics step {timestep} s")
+        scene, monitor, data = self.scene, self.monitor, self.scene.data
+        ctrl = data.ctrl
         for _ in range(round(steps)):
             if self._substep == self._substeps:
                 self._control_tick()
@@ -249,18 +252,18 @@ class Controller:
             self._substep += 1
             alpha = self._substep / self._substeps
             servo_target = self._ramp_from + alpha * (self._ramp_to - self._ramp_from)
-            self.scene.data.ctrl[:] = servo_target + self._integral / self._kp if self._integrates else servo_target
-            self.scene.step()
-            if self._integrates and not self.halted:
-                error = servo_target - self.scene.data.qpos[self._actuated]
+            ctrl[:] = servo_target + self._integral / self._kp if self._integrates else servo_target
+            scene.step()
+            if self._integrates and not monitor.tripped:
+                error = servo_target - data.qpos[self._actuated]
                 np.clip(self._integral + (timestep * self._ki) * error, -self._integral_clamp, self._integral_clamp,
                         out=self._integral)
-            force = self.scene.ft_force()
-            halted = self.halted
-            if self.monitor.check(force, self.scene.time) and not halted:
+            force = scene.ft_force()
+            halted = monitor.tripped
+            if monitor.check(force, data.time) and not halted:
                 self._halt()
-            if self.retreat:
-                self._yield(force, self.monitor.magnitude, timestep)
+            if self.retreat and monitor.magnitude > self._yield_onset():
+                self._yield(force, monitor.magnitude, timestep)
 
     def _control_tick(self) -> None:
         if self.halted:
@@ -292,6 +295,10 @@ class Controller:
             self._ramp_to = self._ramp_to + self.scene.data.qfrc_bias[self._dofs] / self._kp
             self._ramp_from = self._ramp_to.copy()
         self.scene.data.ctrl[:] = self._ramp_to
+
+    def _yield_onset(self) -> float:
+        """The force (N) above which the arm yields now (YIELD_FORCE, or RETREAT_FORCE once tripped)."""
+        return (RETREAT_FORCE if self.monitor.tripped else YIELD_FORCE)[0] * self.monitor.threshold
 
     def _yield(self, force: np.ndarray, magnitude: float, timestep: float) -> None:
         """One physics step of the compliant yield and retreat (class docstring), for the force

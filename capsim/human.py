@@ -371,14 +371,14 @@ def _rigid_transform(T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4):
         raise ValueError(f"transform must have shape (4, 4), got {T.shape}")
-    if not np.all(np.isfinite(T)):
+    rows = T.tolist()  # checked in plain floats: for one 4 x 4 they are faster than numpy's calls
+    if not all(math.isfinite(v) for row in rows for v in row):
         raise ValueError("transform contains NaN or infinite values")
-    R = T[:3, :3]
-    if (
-        np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9
-        or np.abs(R.T @ R - np.eye(3)).max() > 1e-6
-        or np.linalg.det(R) <= 0
-    ):
+    x, y, z = zip(*(row[:3] for row in rows[:3]))  # the rotation's columns
+    gram = [(x, x, 1.0), (y, y, 1.0), (z, z, 1.0), (x, y, 0.0), (x, z, 0.0), (y, z, 0.0)]
+    det = x[0] * (y[1] * z[2] - y[2] * z[1]) + x[1] * (y[2] * z[0] - y[0] * z[2]) + x[2] * (y[0] * z[1] - y[1] * z[0])
+    if (max(abs(v - w) for v, w in zip(rows[3], (0.0, 0.0, 0.0, 1.0))) > 1e-9 or det <= 0
+            or max(abs(sum(p * q for p, q in zip(a, b)) - target) for a, b, target in gram) > 1e-6):
         raise ValueError("transform is not rigid: need an orthonormal rotation (det +1) and last row [0, 0, 0, 1]")
     return T
 
@@ -474,12 +474,12 @@ def sensor_label(T_world_sensor: np.ndarray, capsules_world: np.ndarray, forward
     if capsules.ndim != 2 or len(capsules) == 0:
         raise ValueError(f"capsules must have shape (M, 7) with M >= 1, got {capsules.shape}")
     starts, ends, radii = capsules[:, :3], capsules[:, 3:6], capsules[:, 6]
-    if np.any(radii <= 0):
+    if radii.min() <= 0:
         raise ValueError("capsule radii must be positive")
     lengths = np.linalg.norm(ends - starts, axis=1)
-    if np.any(lengths < 1e-9):
+    if lengths.min() < 1e-9:
         raise ValueError("capsules must have distinct endpoints")
-    if np.any(np.linalg.norm(ends[:-1] - starts[1:], axis=1) > 1e-6):
+    if len(capsules) > 1 and np.linalg.norm(ends[:-1] - starts[1:], axis=1).max() > 1e-6:
         raise ValueError("consecutive capsules must share their joint point (end of one = start of the next)")
     axes = (ends - starts) / lengths[:, None]
     origin, R = T[:3, 3], T[:3, :3]

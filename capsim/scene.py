@@ -161,7 +161,9 @@ class Scene:
         limb added to the script (`capsim.faults.Jerk.offset`: a sudden motion of the person)."""
         self._tool_weight = model.body_subtreemass[self._tool_body] * -model.opt.gravity
         force_address = model.sensor("ft_force").adr[0]
-        self._ft_force_slice = slice(force_address, force_address + 3)
+        # Views into `data` (its arrays never move), read every physics step by `ft_force`.
+        self._ft_rotation = self.data.site_xmat[self._ft_site].reshape(3, 3)
+        self._ft_force_reading = self.data.sensordata[force_address:force_address + 3]
         self._site_ids: dict[str, int] = {}
         # Validates limb_root once; the hot path below applies it directly.
         self._rest_capsules = human.transform_capsules(human.limb_capsules(person, pose), limb_root)
@@ -261,8 +263,7 @@ class Scene:
         The F/T site's axes are parallel to the sensor frame. The tool's own weight is removed,
         as on a tared sensor with a known payload; a push up on the sensing face reads +z.
         """
-        rotation = self.data.site_xmat[self._ft_site].reshape(3, 3)
-        return rotation.T @ self._tool_weight - self.data.sensordata[self._ft_force_slice]
+        return self._ft_rotation.T @ self._tool_weight - self._ft_force_reading
 
     def ft_torque(self) -> np.ndarray:
         """Torque (3,) in N m that the environment exerts on the tool about the F/T site, F/T axes.

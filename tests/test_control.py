@@ -101,6 +101,18 @@ def test_force_monitor_rejects_bad_input():
         control.ForceMonitor().check(np.array([np.nan, 0.0, 0.0]), 0.0)
     with pytest.raises(ValueError, match="force reading"):
         control.ForceMonitor().check(np.zeros(2), 0.0)
+    with pytest.raises(ValueError, match="force reading"):
+        control.ForceMonitor().check(np.zeros((1, 3)), 0.0)
+    with pytest.raises(ValueError, match="force reading"):
+        control.ForceMonitor().check([0.0, float("inf"), 0.0], 0.0)
+
+
+def test_force_monitor_reads_any_three_numbers_alike():
+    readings = [np.array([1.0, -2.0, 2.0]), [1.0, -2.0, 2.0], (1, -2, 2), np.array([1, -2, 2], dtype=np.float32)]
+    for force in readings:
+        monitor = control.ForceMonitor(threshold=10.0)
+        assert not monitor.check(force, 0.0)
+        assert monitor.magnitude == 3.0 and type(monitor.magnitude) is float
 
 
 def test_controller_brings_the_sensor_to_its_target(dressing):

@@ -250,8 +250,16 @@ def test_transform_capsules():
         transform_capsules(caps, np.eye(3))
     with pytest.raises(ValueError, match="NaN"):
         transform_capsules(caps, np.full((4, 4), math.nan))
-    with pytest.raises(ValueError, match="rigid"):
-        transform_capsules(caps, np.diag([2.0, 1.0, 1.0, 1.0]))
+    not_rigid = {"scaled": np.diag([2.0, 1.0, 1.0, 1.0]), "mirrored": np.diag([1.0, -1.0, 1.0, 1.0]),
+                 "sheared": T @ pose_matrix(np.array([[1.0, 1e-3, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), [0, 0, 0]),
+                 "projective": T + np.diag([0.0, 0.0, 0.0, 1e-6])}
+    for name, matrix in not_rigid.items():
+        with pytest.raises(ValueError, match="rigid"):
+            transform_capsules(caps, matrix)
+    rounded = T.copy()
+    rounded[:3, :3] += 1e-8
+    for name, matrix in {"rounded rotation": rounded, "last row within 1e-9": T + np.diag([0.0, 0.0, 0.0, 5e-10])}.items():
+        np.testing.assert_allclose(transform_capsules(caps, matrix), out, atol=1e-6, err_msg=name)
     with pytest.raises(ValueError, match=r"\(\.\.\., 7\)"):
         transform_capsules(caps[:, :6], T)
 
