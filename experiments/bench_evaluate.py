@@ -10,6 +10,11 @@ exists and the gown model in its place otherwise (the same cost; recorded in the
 Physics only: the same scene built the same way (the washcloth laid on the skin for bathing), the
 arm holding its start, `Scene.step` for as many physics steps as the trial took (a still limb in
 one MuJoCo call, a moving one placed every step): no sensing, estimation, IK or force monitor.
+The trial's physics replayed: MuJoCo alone stepping the trial's own scene from the state its first
+step started at, each step's actuator commands as the trial set them (the arm moving and pressing
+as it did, the cloth's contacts included), no sensing, estimation, IK or monitor; it must end in the
+trial's final state bit for bit (checked). For bathing this physics costs about twice the still
+arm's, so it is the fairer floor; both ratios are reported.
 Arm control alone: the same scene and steps with the paper's control structure and nothing else, the
 `capsim.control.Controller` as the follower builds it (mink IK at 10 Hz, the 500 Hz force monitor and
 compliant yield) driving the sensor along the limb's traversal at y_desired's height and the loop's
@@ -39,6 +44,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import torch
 
@@ -128,6 +134,55 @@ def _physics_only(name: str, steps: int, repeats: int) -> dict:
     return {"steps": steps, "wall_s": min(walls), "wall_s_all": walls}
 
 
+def _replayed(name: str, repeats: int) -> dict:
+    """Wall time of MuJoCo alone replaying one trial's physics: the trial's scene from the state
+    its first physics step started at, each step's actuator commands as the trial set them
+    (module docstring). The replay must end in the trial's final state bit for bit."""
+    scenario = evaluate.SCENARIOS[name]
+    sensor, _ = _sensor(scenario.cover)
+    built, commands = [], []
+    build_scene, step = scenes.build_scene, scenes.Scene.step
+
+    def build_and_keep(*args, **kwargs):
+        built.append(build_scene(*args, **kwargs))
+        return built[-1]
+
+    def step_and_record(scene, n=1):
+        if not commands:
+            commands.append(_state(scene))
+        commands.extend([scene.data.ctrl.copy()] * n)
+        step(scene, n)
+
+    scenes.build_scene, scenes.Scene.step = build_and_keep, step_and_record
+    try:
+        evaluate.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
+    finally:
+        scenes.build_scene, scenes.Scene.step = build_scene, step
+    scene, final = built[0], _state(built[0])
+    start, commands = commands[0], commands[1:]
+    walls = []
+    for _ in range(repeats):
+        mujoco.mj_setState(scene.model, scene.data, start, STATE)
+        ctrl = scene.data.ctrl
+        started = time.perf_counter()
+        for command in commands:
+            ctrl[:] = command
+            scene.step()
+        walls.append(time.perf_counter() - started)
+    return {"steps": len(commands), "wall_s": min(walls), "wall_s_all": walls,
+            "identical_to_trial": bool(np.array_equal(_state(scene), final))}
+
+
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
+"""What a replay restores: the physics state, time, controls, mocap bodies and the solver's warm start."""
+
+
+def _state(scene: scenes.Scene) -> np.ndarray:
+    state = np.empty(mujoco.mj_stateSize(scene.model, STATE))
+    mujoco.mj_getState(scene.model, scene.data, state, STATE)
+    return state
+
+
 def _arm_only(name: str, steps: int, repeats: int) -> dict:
     """Wall time of the scene stepped `steps` times under the arm's controller alone (module docstring)."""
     scenario = evaluate.SCENARIOS[name]
@@ -182,6 +237,11 @@ def main() -> None:
         row.update(physics_only_wall_s=physics["wall_s"], physics_only_wall_s_all=physics["wall_s_all"],
                    physics_steps=physics["steps"], physics_real_time_factor=row["simulated_s"] / physics["wall_s"],
                    ratio_to_physics=row["wall_s"] / physics["wall_s"])
+        replay = _replayed(row["scenario"], args.repeats)
+        if not replay["identical_to_trial"]:
+            raise SystemExit(f"{row['scenario']}: the replay did not end in the trial's state")
+        row.update(replay_wall_s=replay["wall_s"], replay_wall_s_all=replay["wall_s_all"], replay_steps=replay["steps"],
+                   replay_identical_to_trial=True, ratio_to_replay=row["wall_s"] / replay["wall_s"])
         arm = _arm_only(row["scenario"], physics["steps"], args.repeats)
         row.update(arm_only_wall_s=arm["wall_s"], arm_only_wall_s_all=arm["wall_s_all"], arm_only_halted=arm["halted"],
                    arm_only_ratio_to_physics=arm["wall_s"] / physics["wall_s"])
@@ -190,6 +250,7 @@ def main() -> None:
         "trial": {"without_recording": plain, "with_recording": recorded},
         "target_ratio_to_physics": TARGET_RATIO,
         "meets_target": {t["scenario"]: t["ratio_to_physics"] <= TARGET_RATIO for t in per_scenario},
+        "meets_target_against_replay": {t["scenario"]: t["ratio_to_replay"] <= TARGET_RATIO for t in per_scenario},
         "per_scenario": per_scenario,
         "breakdown_dressing_static": _breakdown(),
         "table": {"trials": 40, "wall_s_extrapolated": table_wall,
@@ -203,6 +264,7 @@ def main() -> None:
     for t in per_scenario:
         print(f"{t['scenario']}: trial {t['wall_s']:.2f} s, physics only {t['physics_only_wall_s']:.2f} s "
               f"({t['physics_steps']} steps): ratio {t['ratio_to_physics']:.1f} (target <= {TARGET_RATIO:g}); "
+              f"the trial's physics replayed {t['replay_wall_s']:.2f} s (ratio {t['ratio_to_replay']:.1f}); "
               f"arm control alone {t['arm_only_wall_s']:.2f} s (ratio {t['arm_only_ratio_to_physics']:.1f}); "
               f"{t['real_time_factor']:.1f}x real time (physics alone {t['physics_real_time_factor']:.0f}x)")
     print(f"recording: {recorded['real_time_factor']:.1f}x real time; whole table (40 trials) ~{table_wall / 60:.1f} min "
