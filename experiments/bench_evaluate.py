@@ -190,8 +190,8 @@ def _arm_only(name: str, steps: int, repeats: int) -> dict:
     periods = round(steps * scenes.TIMESTEP / CONTROL_PERIOD)
     for _ in range(repeats):
         scene = _bench_scene(name)
-        arm = control.Controller(scene, monitor=control.ForceMonitor(scenario.force_threshold),
-                                 control_period=CONTROL_PERIOD, retreat=True)
+        arm = _TimedController(scene, monitor=control.ForceMonitor(scenario.force_threshold),
+                               control_period=CONTROL_PERIOD, retreat=True)
         height = float(scenario.desired[1])
         started = time.perf_counter()
         for period in range(periods):
@@ -199,7 +199,20 @@ def _arm_only(name: str, steps: int, repeats: int) -> dict:
             arm.set_target(scenes.traversal_pose(scene.limb_capsules_world(), scene.limb, distance, height))
             arm.step()
         walls.append(time.perf_counter() - started)
-    return {"periods": periods, "wall_s": min(walls), "wall_s_all": walls, "halted": arm.halted}
+    return {"periods": periods, "wall_s": min(walls), "wall_s_all": walls, "halted": arm.halted,
+            "ik_tick_ms": 1e3 * arm.tick_s / arm.ticks}
+
+
+class _TimedController(control.Controller):
+    """The Controller, timing its control ticks (the mink IK step)."""
+
+    tick_s, ticks = 0.0, 0
+
+    def _control_tick(self) -> None:
+        started = time.perf_counter()
+        super()._control_tick()
+        self.tick_s += time.perf_counter() - started
+        self.ticks += 1
 
 
 def _breakdown() -> dict:
@@ -244,6 +257,7 @@ def main() -> None:
                    replay_identical_to_trial=True, ratio_to_replay=row["wall_s"] / replay["wall_s"])
         arm = _arm_only(row["scenario"], physics["steps"], args.repeats)
         row.update(arm_only_wall_s=arm["wall_s"], arm_only_wall_s_all=arm["wall_s_all"], arm_only_halted=arm["halted"],
+                   ik_tick_ms=arm["ik_tick_ms"], physics_ms_per_control_period=1e3 * physics["wall_s"] / arm["periods"],
                    arm_only_ratio_to_physics=arm["wall_s"] / physics["wall_s"])
     table_wall = 8 * sum(t["wall_s"] for t in per_scenario)
     results = {
@@ -265,7 +279,8 @@ def main() -> None:
         print(f"{t['scenario']}: trial {t['wall_s']:.2f} s, physics only {t['physics_only_wall_s']:.2f} s "
               f"({t['physics_steps']} steps): ratio {t['ratio_to_physics']:.1f} (target <= {TARGET_RATIO:g}); "
               f"the trial's physics replayed {t['replay_wall_s']:.2f} s (ratio {t['ratio_to_replay']:.1f}); "
-              f"arm control alone {t['arm_only_wall_s']:.2f} s (ratio {t['arm_only_ratio_to_physics']:.1f}); "
+              f"arm control alone {t['arm_only_wall_s']:.2f} s (ratio {t['arm_only_ratio_to_physics']:.1f}; one IK step "
+              f"{t['ik_tick_ms']:.2f} ms against {t['physics_ms_per_control_period']:.2f} ms of physics a period); "
               f"{t['real_time_factor']:.1f}x real time (physics alone {t['physics_real_time_factor']:.0f}x)")
     print(f"recording: {recorded['real_time_factor']:.1f}x real time; whole table (40 trials) ~{table_wall / 60:.1f} min "
           "in one process")
