@@ -25,6 +25,7 @@ Sensor poses along a limb (`surface_pose`, ...) are `capsim.traversal`'s; the ar
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -152,7 +153,9 @@ class Scene:
         self.arm_qpos_index = arm_qpos_index(model)
         self._ft_site = model.site(FT_SITE).id
         self._tool_body = model.site(FT_SITE).bodyid[0]
-        self._limb_mocap = np.array([model.body(name).mocapid[0] for name in LIMB_GEOMS])
+        mocap = [int(model.body(name).mocapid[0]) for name in LIMB_GEOMS]
+        consecutive = mocap == list(range(mocap[0], mocap[0] + len(mocap)))
+        self._limb_mocap = slice(mocap[0], mocap[-1] + 1) if consecutive else np.array(mocap)  # a slice writes faster
         self._limb_lengths = 2.0 * model.geom_size[[model.geom(name).id for name in LIMB_GEOMS], 1]
         self._limb_quats = np.zeros((len(LIMB_GEOMS), 4))
         self._moving = motion is not None and motion.kind != "static"
@@ -191,9 +194,10 @@ class Scene:
     def _place_limb(self, t: float) -> None:
         capsules = self.limb_capsules_world(t)
         axes = capsules[:, 3:6] - capsules[:, :3]
-        lengths = np.sqrt(np.einsum("ij,ij->i", axes, axes))
-        if np.abs(lengths - self._limb_lengths).max() > 1e-6:
-            raise ValueError(f"the limb's segment lengths changed at t = {t}: {lengths}")
+        # Checked in plain floats, which for three segments are faster than numpy's calls.
+        lengths = [math.sqrt(x * x + y * y + z * z) for x, y, z in axes.tolist()]
+        if max(abs(a - b) for a, b in zip(lengths, self._limb_lengths.tolist())) > 1e-6:
+            raise ValueError(f"the limb's segment lengths changed at t = {t}: {np.array(lengths)}")
         quats = self._limb_quats
         for i, axis in enumerate(axes):
             mujoco.mju_quatZ2Vec(quats[i], axis)

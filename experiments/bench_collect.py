@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import collect, fileio, human, scene as scenes
+from capsim import collect, control, fileio, human, scene as scenes
+from capsim.constants import CONTROL_PERIOD
 from capsim.sensor import Sensor
 
 OUT = Path(__file__).parent / "results" / "bench_collect.json"
@@ -41,23 +42,32 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
-def per_sample_costs(cover: str, samples: int = 2048) -> dict:
-    """Seconds per sample of the label and of the sensor model, on sensor poses drawn in S over the forearm."""
+def per_sample_costs(cover: str, samples: int = 2048, ik_steps: int = 200) -> dict:
+    """Seconds per sample of the label (against the location's capsule, as the collection labels)
+    and of the sensor model, on sensor poses drawn in S over the forearm; and seconds of one IK
+    step (the arm's control tick, 10 per robot second) towards the first of them."""
     scene = scenes.build_scene("training", "collection_arm", attachment=None)
     capsules = scene.limb_capsules_world()
     site = collect.Site("forearm", scenes.location_pose(capsules, "forearm", 0.0), capsules)
+    index = scenes.COLLECTION_LOCATIONS["forearm"][0]
     y = site.lift(np.random.default_rng(0).uniform(collect.TARGET_LOW, collect.TARGET_HIGH, (samples, 4)))
     poses = site.sensor_pose(y)
     start = time.perf_counter()
     for pose in poses:
-        human.sensor_label(pose, capsules)
+        human.sensor_label(pose, capsules[index : index + 1])
     label = (time.perf_counter() - start) / samples
+    arm = control.Controller(scene, control_period=CONTROL_PERIOD)  # as the collection builds it
+    arm.set_target(poses[0])
+    start = time.perf_counter()
+    for _ in range(ik_steps):
+        arm._control_tick()
+    ik_step = (time.perf_counter() - start) / ik_steps
     sensor, in_sensor = Sensor(cover=cover), site.in_sensor_frame(poses)
     sensor.capacitance(in_sensor[: collect.SENSOR_BATCH])  # loads the fast path
     start = time.perf_counter()
     for i in range(0, samples, collect.SENSOR_BATCH):
         sensor.capacitance(in_sensor[i : i + collect.SENSOR_BATCH])
-    return {"label_s": label, "sensor_s": (time.perf_counter() - start) / samples}
+    return {"label_s": label, "sensor_s": (time.perf_counter() - start) / samples, "ik_step_s": ik_step}
 
 
 def physics_only(seconds: float = 20.0, repeats: int = 3) -> dict:
@@ -88,6 +98,8 @@ def main() -> None:
     physics = physics_only()
 
     wall, robot, windows = summary["wall_time_s"], summary["robot_time_s"], summary["windows"]
+    # The IK alone (10 steps per robot second) beside the physics of that second: the floor under the loop's ratio.
+    ik_floor = 1.0 + stages["ik_step_s"] / CONTROL_PERIOD / physics["wall_s_per_simulated_s"]
     samples = sum(s["samples"] for s in summary["locations"].values())
     full_robot = robot * FULL_ITERATIONS / ns.iterations
     full_windows = (samples * FULL_ITERATIONS / ns.iterations) - len(collect.LOCATIONS) * (collect.dataset.WINDOW - 1)
@@ -119,6 +131,7 @@ def main() -> None:
         "per_sample_single_process_s": stages,
         "physics_only": physics,
         "ratio_to_physics_per_worker": (wall * ns.workers / robot) / physics["wall_s_per_simulated_s"],
+        "ik_alone_ratio_to_physics": ik_floor,
         "locations": summary["locations"],
     }
     fileio.atomic_write_json(OUT, result)
@@ -135,9 +148,10 @@ def main() -> None:
           f"{f['wall_min_for_paper_630k_windows']:.1f} min")
     print(f"  {f['speedup_over_paper_105_min_robot_time']:.1f} x faster than the paper's 105 min of robot time")
     print(f"per sample, one process: label {stages['label_s'] * 1e6:.0f} us, "
-          f"sensor {stages['sensor_s'] * 1e6:.0f} us")
+          f"sensor {stages['sensor_s'] * 1e6:.0f} us; one IK step {stages['ik_step_s'] * 1e3:.2f} ms (10 a robot second)")
     print(f"loop against physics alone: {result['ratio_to_physics_per_worker']:.1f} x the wall time per robot second "
-          f"per worker (physics alone {1 / physics['wall_s_per_simulated_s']:.0f} x real time; target <= 2)\n")
+          f"per worker (physics alone {1 / physics['wall_s_per_simulated_s']:.0f} x real time; target <= 2); "
+          f"physics and the IK alone: {ik_floor:.1f} x\n")
     print("| location | tracking mean / p95 / max (mm) | rotation mean (mrad) | samples < 4 mm | min clearance (mm) "
           "| force stops | targets lifted |")
     print("|---|---|---|---|---|---|---|")

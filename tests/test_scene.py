@@ -139,6 +139,12 @@ def test_the_limb_follows_its_script():
     assert built.time == pytest.approx(1.1)
     expected = human.transform_capsules(human.limb_capsules("participant2", "dressing", 1.1, motion), built.limb_root)
     np.testing.assert_allclose(built.data.geom("limb_2").xpos, 0.5 * (expected[2, :3] + expected[2, 3:6]), atol=1e-9)
+    # A script that stretched a segment would leave the rigid capsules behind: it is refused.
+    stretched = built.limb_capsules_world()
+    stretched[1, 3:6] += 1e-3 * (stretched[1, 3:6] - stretched[1, :3])
+    built.limb_capsules_world = lambda t=None: stretched.copy()
+    with pytest.raises(ValueError, match="segment lengths changed"):
+        built.set_time(1.2)
 
 
 def test_placement_runs_the_traversal_along_the_heading():
