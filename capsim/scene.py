@@ -170,6 +170,8 @@ class Scene:
         self._site_ids: dict[str, int] = {}
         # Validates limb_root once; the hot path below applies it directly.
         self._rest_capsules = human.transform_capsules(human.limb_capsules(person, pose), limb_root)
+        self._scripted_at: float | None = None
+        self._scripted = self._rest_capsules
         self.set_time(0.0)
 
     # Time and the scripted limb.
@@ -184,7 +186,11 @@ class Scene:
         if not self._moving:
             capsules = self._rest_capsules.copy()
         else:
-            capsules = capsules_to_parent(human.limb_capsules(self.person, self.pose, t, self.motion), self.limb_root)
+            if t != self._scripted_at:  # the script at the last time asked (placed every physics step, read after it)
+                self._scripted = capsules_to_parent(human.limb_capsules(self.person, self.pose, t, self.motion),
+                                                    self.limb_root)
+                self._scripted_at = t
+            capsules = self._scripted.copy()
         if self.limb_offset is not None:
             offset = self.limb_offset(t)
             capsules[:, :3] += offset

@@ -139,6 +139,12 @@ def test_the_limb_follows_its_script():
     assert built.time == pytest.approx(1.1)
     expected = human.transform_capsules(human.limb_capsules("participant2", "dressing", 1.1, motion), built.limb_root)
     np.testing.assert_allclose(built.data.geom("limb_2").xpos, 0.5 * (expected[2, :3] + expected[2, 3:6]), atol=1e-9)
+    # The capsules handed out are the caller's own: changing them changes nothing in the scene.
+    handed = built.limb_capsules_world()
+    handed[:] = 0.0
+    np.testing.assert_array_equal(built.limb_capsules_world(), expected)
+    np.testing.assert_array_equal(built.limb_capsules_world(0.4), human.transform_capsules(
+        human.limb_capsules("participant2", "dressing", 0.4, motion), built.limb_root))
     # A script that stretched a segment would leave the rigid capsules behind: it is refused.
     stretched = built.limb_capsules_world()
     stretched[1, 3:6] += 1e-3 * (stretched[1, 3:6] - stretched[1, :3])
