@@ -233,6 +233,31 @@ def _breakdown() -> dict:
     return {"total_s": total, "parts_s": parts, "note": "cProfile (which slows Python down): read the shares"}
 
 
+def markdown(results: dict) -> str:
+    """The per-scenario table of a results dict, with the machine it was measured on."""
+    m = results["machine"]
+    lines = [
+        "# Trial loop against physics alone\n",
+        f"Machine: {m['processor']}, {m['cpus']} cores ({m['platform']}); one BLAS and one torch thread; "
+        f"1-min load {m['load_average_1min']['before']:.1f} -> {m['load_average_1min']['after']:.1f}. "
+        f"Best of the runs; target ratio <= {results['target_ratio_to_physics']:g}.\n",
+        "| scenario | trial wall s | physics alone s (ratio) | trial's physics replayed s (ratio) "
+        "| arm control alone s (ratio to physics alone) | one IK step / physics of a control period (ms) "
+        "| trial x real time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for t in results["per_scenario"]:
+        lines.append(
+            f"| {t['scenario']} | {t['wall_s']:.2f} | {t['physics_only_wall_s']:.2f} ({t['ratio_to_physics']:.2f}) "
+            f"| {t['replay_wall_s']:.2f} ({t['ratio_to_replay']:.2f}) | {t['arm_only_wall_s']:.2f} "
+            f"({t['arm_only_ratio_to_physics']:.1f}) | {t['ik_tick_ms']:.2f} / {t['physics_ms_per_control_period']:.2f} "
+            f"| {t['real_time_factor']:.1f} |")
+    recorded = results["trial"]["with_recording"]["real_time_factor"]
+    lines.append(f"\nWith recording, dressing-static runs at {recorded:.1f} x real time; the paper's table "
+                 f"(40 trials) takes about {results['table']['wall_s_extrapolated'] / 60:.1f} min in one process.\n")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="runs per timing; the fastest counts")
@@ -275,6 +300,7 @@ def main() -> None:
                     "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS")},
     }
     fileio.atomic_write_json(args.out, results)
+    fileio.atomic_write_text(args.out.with_suffix(".md"), markdown(results))
     for t in per_scenario:
         print(f"{t['scenario']}: trial {t['wall_s']:.2f} s, physics only {t['physics_only_wall_s']:.2f} s "
               f"({t['physics_steps']} steps): ratio {t['ratio_to_physics']:.1f} (target <= {TARGET_RATIO:g}); "
