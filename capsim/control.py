@@ -302,10 +302,8 @@ class Controller:
 
     def _yield(self, force: np.ndarray, magnitude: float, timestep: float) -> None:
         """One physics step of the compliant yield and retreat (class docstring), for the force
-        (3,, F/T axes) of magnitude `magnitude` (N)."""
+        (3,, F/T axes) of magnitude `magnitude` (N), above `_yield_onset` (below it the targets stay)."""
         low, high = (f * self.monitor.threshold for f in (RETREAT_FORCE if self.halted else YIELD_FORCE))
-        if magnitude <= low:  # no yield: the targets stay
-            return
         scene = self.scene
         rotation = scene.data.site_xmat[self._ft_site].reshape(3, 3)
         push = rotation @ force  # F/T axes -> world: what the environment exerts on the tool
