@@ -19,13 +19,13 @@ Arm control alone: the same scene and steps with the paper's control structure a
 `capsim.control.Controller` as the follower builds it (mink IK at 10 Hz, the 500 Hz force monitor and
 compliant yield) driving the sensor along the limb's traversal at y_desired's height and the loop's
 2 cm/s, the limb where it is now: no sensing or estimation. Its ratio to physics alone is the floor
-under any trial's.
+under any trial's; its mean IK step is printed beside the physics of one control period.
 The breakdown is one cProfile run of dressing-static, cumulative seconds of the loop's parts.
 Like the command, it runs with one BLAS and one torch thread (OPENBLAS_NUM_THREADS, unless set):
 on a 2-core machine OpenBLAS threads made a trial about 3x slower. The machine is shared, so
 every timing is the fastest of --repeats runs (all are kept), and the process's CPU time is
 reported beside the wall time. The table's wall time is the fastest trial of each scenario times
-8, in one process.
+8, in one process. Writes the JSON and, beside it, the table as Markdown.
 
     python experiments/bench_evaluate.py [--repeats 3] [--out experiments/results/bench_evaluate.json]
 """
