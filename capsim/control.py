@@ -262,7 +262,7 @@ class Controller:
             halted = monitor.tripped
             if monitor.check(force, data.time) and not halted:
                 self._halt()
-            if self.retreat and monitor.magnitude > self._yield_onset():
+            if self.retreat and monitor.magnitude > self._yield_band()[0]:
                 self._yield(force, monitor.magnitude, timestep)
 
     def _control_tick(self) -> None:
@@ -296,14 +296,16 @@ class Controller:
             self._ramp_from = self._ramp_to.copy()
         self.scene.data.ctrl[:] = self._ramp_to
 
-    def _yield_onset(self) -> float:
-        """The force (N) above which the arm yields now (YIELD_FORCE, or RETREAT_FORCE once tripped)."""
-        return (RETREAT_FORCE if self.monitor.tripped else YIELD_FORCE)[0] * self.monitor.threshold
+    def _yield_band(self) -> tuple[float, float]:
+        """The forces (N) between which the yield's speed rises from 0 to RETREAT_SPEED now
+        (YIELD_FORCE, or RETREAT_FORCE once tripped); below the first the arm does not yield."""
+        low, high = RETREAT_FORCE if self.monitor.tripped else YIELD_FORCE
+        return low * self.monitor.threshold, high * self.monitor.threshold
 
     def _yield(self, force: np.ndarray, magnitude: float, timestep: float) -> None:
         """One physics step of the compliant yield and retreat (class docstring), for the force
-        (3,, F/T axes) of magnitude `magnitude` (N), above `_yield_onset` (below it the targets stay)."""
-        low, high = (f * self.monitor.threshold for f in (RETREAT_FORCE if self.halted else YIELD_FORCE))
+        (3,, F/T axes) of magnitude `magnitude` (N), above `_yield_band`'s onset (below it the targets stay)."""
+        low, high = self._yield_band()
         scene = self.scene
         rotation = scene.data.site_xmat[self._ft_site].reshape(3, 3)
         push = rotation @ force  # F/T axes -> world: what the environment exerts on the tool
