@@ -1,7 +1,7 @@
 """capsim: multidimensional capacitive sensing for robot-assisted dressing and bathing, simulated.
 
 Importing capsim registers its gymnasium environments (`capsim/Dressing-v0`,
-`capsim/Bathing-v0`, defined in `capsim.envs`) without importing gymnasium or the simulator:
+`capsim/Bathing-v0`, defined in `capsim.loop.envs`) without importing gymnasium or the simulator:
 at once if gymnasium is already imported, else as soon as it is. The same registration is the
 `gymnasium.envs` entry point in pyproject.toml, for the gymnasium versions that load plugins.
 """
@@ -15,16 +15,16 @@ import sys
 __version__ = "0.1.0"
 
 ENVIRONMENTS = {"capsim/Dressing-v0": "dressing", "capsim/Bathing-v0": "bathing"}
-"""Gymnasium environment ids and their task (`capsim.envs.ContourEnv`)."""
+"""Gymnasium environment ids and their task (`capsim.loop.envs.ContourEnv`)."""
 
 
 def register_envs() -> None:
-    """Register the environments with gymnasium (once; a lazy entry point, capsim.envs:ContourEnv)."""
+    """Register the environments with gymnasium (once; a lazy entry point, capsim.loop.envs:ContourEnv)."""
     import gymnasium
 
     for env_id, task in ENVIRONMENTS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="capsim.envs:ContourEnv", kwargs={"task": task})
+            gymnasium.register(id=env_id, entry_point="capsim.loop.envs:ContourEnv", kwargs={"task": task})
 
 
 class _AfterGymnasium(importlib.abc.MetaPathFinder):

@@ -19,10 +19,12 @@ from typing import Literal
 import numpy as np
 import torch
 
-from capsim import electrostatics, fileio, limb_poses, meshing, resources
+from capsim.sensing import electrostatics, limb_poses, meshing
+from capsim import fileio, resources
 from capsim.cli import run_command
-from capsim.fastpath_poses import geometry_sensor, load_poses, tolerance
-from capsim.sensor import Resolution, Sensor
+from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
+from capsim.sensing.layout import Resolution
+from capsim.sensing.sensor import Sensor
 
 PF = 1e12
 VALIDATION = resources.benchmark_data()

@@ -1,9 +1,9 @@
 """Algorithm 1 in simulation: `python -m capsim.collect --out DIR [options]`.
 
-Runs `capsim.collection.collect_location` (the module docstring there says what a location's
+Runs `capsim.learning.collection.collect_location` (the module docstring there says what a location's
 stream holds, how targets, labels and readings are made, and how a run resumes) over the chosen
 locations of one person with one sensor cover, in --workers processes, into one dataset folder
-(`capsim.dataset`). The folder's meta.json records the configuration; a rerun of the same command
+(`capsim.learning.dataset`). The folder's meta.json records the configuration; a rerun of the same command
 resumes, and another configuration in the same folder is refused.
 
 Bad input (unknown location, cover or person, --iterations 0, an --out holding another
@@ -28,9 +28,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capsim import dataset, fastpath, fileio, human, scene as scenes
+from capsim.learning import dataset
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim import fileio
+from capsim.world import human, scene as scenes
 from capsim.cli import run_command
-from capsim.collection import (
+from capsim.learning.collection import (
     COVERS,
     LIFT_CLEARANCE,
     LOCATIONS,
@@ -42,42 +45,18 @@ from capsim.collection import (
     TARGET_LOW,
     TRANSLATION_SPEED,
     CollectionError,
-    CommandPath,
-    Site,
-    clamped,
     collect_location,
-    draw_iteration,
     stats_path,
     stored_iterations,
 )
 from capsim.constants import CONTROL_PERIOD
 from capsim.errors import ConfigurationError
 from capsim.processes import die_with_parent, stop_workers
-from capsim.readout import ReadoutConfig
-from capsim.sensor import Sensor, plate_clearance
+from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.sensor import Sensor
+from capsim.world import traversal
 
-__all__ = [
-    "COVERS",
-    "LIFT_CLEARANCE",
-    "LOCATIONS",
-    "ROTATION_SPEED",
-    "SENSOR_CLEARANCE",
-    "TARGET_HIGH",
-    "TARGET_LOW",
-    "TRANSLATION_SPEED",
-    "Args",
-    "CollectionError",
-    "ConfigurationError",
-    "CommandPath",
-    "Site",
-    "clamped",
-    "collect",
-    "collect_location",
-    "draw_iteration",
-    "main",
-    "plate_clearance",
-    "stats_path",
-]
+__all__ = ["Args", "collect", "main"]
 
 # The command ---------------------------------------------------------------------------------
 
@@ -100,7 +79,7 @@ class Args:
     cover: str = "gown"
     """Sensor cover: gown (dry hospital gown) or wet_cloth (wet washcloth)."""
     person: str = "training"
-    """Whose limbs are sensed (capsim.human.PERSON_NAMES)."""
+    """Whose limbs are sensed (capsim.world.human.PERSON_NAMES)."""
     locations: tuple[str, ...] = LOCATIONS
     """Limb locations to collect, by name or as comma lists (stored in LOCATIONS order)."""
     workers: int = 1
@@ -147,7 +126,7 @@ def _configuration(args: Args) -> dict:
         "person": args.person,
         "cover": args.cover,
         "chunk": args.chunk,
-        "poses": {name: POSES["arm" if name in scenes.LIMB_LOCATIONS["arm"] else "leg"] for name in args.locations},
+        "poses": {name: POSES["arm" if name in traversal.LIMB_LOCATIONS["arm"] else "leg"] for name in args.locations},
         "target_low": TARGET_LOW.tolist(),
         "target_high": TARGET_HIGH.tolist(),
         "translation_speed_m_s": list(TRANSLATION_SPEED),
@@ -253,7 +232,7 @@ DESCRIPTION = ("Algorithm 1 in simulation: at each limb location, move the senso
 
 
 def _run(args: Args) -> int:
-    logging.getLogger("capsim.control").setLevel(logging.ERROR)  # safety stops: counted in the statistics
+    logging.getLogger("capsim.world.control").setLevel(logging.ERROR)  # safety stops: counted in the statistics
     try:
         summary = collect(args)
     except CollectionError as error:

@@ -9,7 +9,7 @@ from __future__ import annotations
 __all__ = ["CONTROL_PERIOD", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "WINDOW"]
 
 N_ELECTRODES = 6
-"""Electrodes of the paper's sensor (row-major, `capsim.layout`)."""
+"""Electrodes of the paper's sensor (row-major, `capsim.sensing.layout`)."""
 N_CHANNELS = N_ELECTRODES
 """Readout channels: one per electrode."""
 SAMPLE_RATE_HZ = 100.0

@@ -1,11 +1,11 @@
 """Algorithm 2 closed loop, the paper's trials: `python -m capsim.evaluate dressing|bathing`.
 
-Scenarios (`capsim.trial.SCENARIOS`), each run for participants x seeded trials (the paper:
+Scenarios (`capsim.loop.trial.SCENARIOS`), each run for participants x seeded trials (the paper:
 4 x 2 = 8): `dressing` runs dressing-static, -vertical and -lateral, `bathing` bathing-leg and
--arm. `capsim.trial` defines them, the success rules and the metrics. A scenario averages its
+-arm. `capsim.loop.trial` defines them, the success rules and the metrics. A scenario averages its
 trials (a trial counts once; std_distance_cm pools every sample).
 
-World parameters (`capsim.trial.World`, each default sourced where it is defined):
+World parameters (`capsim.loop.trial.World`, each default sourced where it is defined):
 --motion-period (the arm motion's speed), --drift-pin and --drift-gain (the readout's drifts),
 --sleeve-radius (the gown's opening) and --loop-off NAME (an ablation of the loop's additions to
 the paper's law: anti_windup, rate_filter, limit_to_range).
@@ -15,9 +15,9 @@ height model stored in the same checkpoint: p_y = theta = 0), ground-truth (the 
 and open-loop (no sensing: a straight line). --baselines adds baseline and open-loop to the
 same table.
 
-Faults (--fault NAME[:key=value,...], repeatable; `capsim.faults`): dropout, stuck, saturate,
+Faults (--fault NAME[:key=value,...], repeatable; `capsim.loop.faults`): dropout, stuck, saturate,
 emi, drift-step (sensor faults on the counts) and jerk (a sudden limb motion), injected into every
-trial; the sensor-fault monitor (`capsim.monitor`) always runs, and each scenario reports
+trial; the sensor-fault monitor (`capsim.loop.monitor`) always runs, and each scenario reports
 faults_detected (trials in which it flagged a fault), detection_latency_s and peak_force_n.
 
 Outputs in --out: results.json ({"scenarios": {NAME: {"trials", "successes", ...}}, and
@@ -43,12 +43,9 @@ import sys
 from collections.abc import Sequence
 
 from capsim.cli import run_command
-from capsim.errors import ConfigurationError
-from capsim.evaluation import DESCRIPTION, PROG, Args, evaluate, make_estimator, one_thread
-from capsim.trial import SCENARIOS, TASKS, Scenario, Sleeve, World, check_sensor, run_trial, trial_seed
+from capsim.study.evaluation import DESCRIPTION, PROG, Args, evaluate, one_thread
 
-__all__ = ["SCENARIOS", "TASKS", "Args", "ConfigurationError", "Scenario", "Sleeve", "World", "check_sensor", "evaluate",
-           "main", "make_estimator", "run_trial", "trial_seed"]
+__all__ = ["main"]
 
 
 def _run(args: Args) -> int:

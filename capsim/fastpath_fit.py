@@ -1,6 +1,6 @@
 """Fit the fast path to the reference solver: `python -m capsim.fastpath_fit`.
 
-1. Solve random limb poses (capsim.limb_poses) with the reference boundary-element solver,
+1. Solve random limb poses (capsim.sensing.limb_poses) with the reference boundary-element solver,
    in chunks written atomically to a folder (an interrupted run resumes; the same seed gives
    the same poses whatever the number of workers).
 2. Fit an ensemble of MLPs (torch) on the changes of the network seen from the electrodes
@@ -28,15 +28,17 @@ from typing import Literal
 
 import numpy as np
 
-from capsim import fastpath, limb_poses
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing import limb_poses
 from capsim.cli import run_command
 from capsim.errors import ConfigurationError
-from capsim.sensor import Sensor
-from capsim.circuit import measure
+from capsim.sensing.sensor import Sensor
+from capsim.sensing.circuit import measure
 from capsim.constants import N_ELECTRODES
-from capsim.fastpath_poses import (  # noqa: F401  (re-exported for the fit's callers)
-    CHUNK, MAX_CAPSULES, PF, PoseSet, generate, geometry_sensor, load_poses, solve_pose, tolerance,
+from capsim.sensing.fastpath.poses import (
+    PF, PoseSet, generate, geometry_sensor, load_poses, tolerance,
 )
+from capsim.sensing.fastpath import features
 
 WEIGHT_DECAY = 1e-3
 READINGS_WEIGHT = 0.3
@@ -68,7 +70,7 @@ def training_arrays(poses: PoseSet) -> tuple[np.ndarray, np.ndarray]:
         variants.append(mirror(capsules, change, 0))
         variants += [mirror(c, m, 1) for c, m in variants]
         for c, m in variants:
-            x.append(fastpath.features(c, cloth))
+            x.append(features.features(c, cloth))
             y.append(fastpath.encode(m))
     return np.array(x), np.array(y)
 
@@ -140,7 +142,7 @@ class ReadingsLoss:
 
 
 def circuit_readings(change, fixed, stray):
-    """Both modes' readings (B, 12), torch: `capsim.sensor.measure` of the networks
+    """Both modes' readings (B, 12), torch: `capsim.sensing.sensor.measure` of the networks
     change + fixed (B, K, K, the limb floating on its earth coupling in `fixed`), with the pin
     strays `stray` (K, K diagonal) in floating mode. The reading Im(I) / omega of a network
     Y / (j omega) is the real part of the same circuit solved for that network."""
@@ -156,7 +158,7 @@ def circuit_readings(change, fixed, stray):
 
 
 def decode_torch(standardised, mean, std, k: int):
-    """`capsim.fastpath.decode` of standardised outputs (B, T), torch, in pF, complex."""
+    """`capsim.sensing.fastpath.surrogate.decode` of standardised outputs (B, T), torch, in pF, complex."""
     import torch
 
     values = torch.sinh(standardised.double() * std + mean) * (fastpath.ASINH_SCALE * PF)
@@ -268,7 +270,7 @@ class FitArgs:
     solve_only: bool = False
     """Solve poses, do not fit."""
     validation: bool = False
-    """Solve poses from the validation ranges (capsim.limb_poses.PoseRanges) instead; implies --solve-only."""
+    """Solve poses from the validation ranges (capsim.sensing.limb_poses.PoseRanges) instead; implies --solve-only."""
 
     def __post_init__(self) -> None:
         if min(self.samples, self.epochs, self.workers, self.members) < 1:

@@ -49,7 +49,7 @@ def atomic_write_json(path, obj) -> None:
 
 
 TEMPORARY_SUFFIXES = (".tmp", ".partial")
-"""Endings of the temporary files of interrupted writes (`atomic_write_with`, `capsim.record`)."""
+"""Endings of the temporary files of interrupted writes (`atomic_write_with`, `capsim.loop.record`)."""
 
 
 def remove_temporary_files(folder) -> list[Path]:

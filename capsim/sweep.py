@@ -140,9 +140,9 @@ def _text(value) -> str:
 
 
 def evaluate_parser() -> argparse.ArgumentParser:
-    """The parser of `python -m capsim.evaluate` (`capsim.evaluation.parser`), so that every flag it
+    """The parser of `python -m capsim.evaluate` (`capsim.study.evaluation.parser`), so that every flag it
     has, now or later, is a spec option."""
-    from capsim import evaluation
+    from capsim.study import evaluation
 
     return evaluation.parser()
 
@@ -196,7 +196,7 @@ def _check_value(where: str, value) -> None:
 
 def load_spec(path: Path) -> Spec:
     """Read and validate a spec; every cell's argv is checked against evaluate's parser."""
-    from capsim.trial import TASKS
+    from capsim.loop.trial import TASKS
 
     try:
         data = tomllib.loads(Path(path).read_text())
@@ -245,7 +245,7 @@ def load_spec(path: Path) -> Spec:
 def run_cell(task: str, params: dict, out: str) -> dict:
     """Run one cell as `python -m capsim.evaluate` would: {"scenarios": ..., "wall_s": ...} on
     success, {"error": LINE} when evaluate fails (its last stderr line, or the exception)."""
-    from capsim import evaluation
+    from capsim.study import evaluation
     from capsim.cli import run_command
 
     def run(args: evaluation.Args) -> None:

@@ -1,7 +1,7 @@
 """Train the paper's estimator on an Algorithm 1 dataset: `python -m capsim.train --data DIR --out FILE`.
 
 Adam (lr 0.001, betas 0.9 and 0.999), batch 128, 100 epochs, MSE on standardised labels
-(`capsim.estimator`). The validation split holds out whole trajectories (a location's iteration),
+(`capsim.learning.network`). The validation split holds out whole trajectories (a location's iteration),
 not windows. Windows are gathered per batch from the standardised 100 Hz streams, never
 materialised all at once. The height baseline is fitted on the same training windows. The state
 is saved after every epoch; the same command resumes an interrupted run. --augment-offset and
@@ -28,11 +28,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from capsim import __version__, dataset as datasets, fileio
+from capsim import __version__, fileio
+from capsim.learning import dataset as datasets
 from capsim.cli import run_command
 from capsim.constants import LABEL_NAMES
-from capsim.dataset import Dataset, Windows, same_free_space
-from capsim.estimator import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
+from capsim.learning.dataset import Dataset, Windows, same_free_space
+from capsim.learning.network import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
 
 __all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser",
            "progress_path", "run", "split_by_trajectory", "train_step"]

@@ -3,7 +3,7 @@
 Reads the sweep.json of each bathing sweep (run with `python -m capsim.sweep SPEC --out
 SWEEPS/NAME`, as `bash experiments/reproduce.sh` does) and writes bathing_sweeps.json,
 bathing_sweeps.md (per cloth value and scenario: success, force, the sensor's height, and the
-fraction of the visible powder that each wipe threshold of `capsim.powder.THRESHOLDS` removes)
+fraction of the visible powder that each wipe threshold of `capsim.world.powder.THRESHOLDS` removes)
 and bathing_sweeps.png (fraction removed against the threshold, one line per cloth value) into
 --out. The wipe rule is passive, so every trial reports all thresholds at once.
 
@@ -30,10 +30,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import human, powder, robot, washcloth  # noqa: E402
+from capsim.world import human, powder, robot, washcloth  # noqa: E402
 from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
-from capsim.policy import BATHING_TARGET  # noqa: E402
-from capsim.trial import SCENARIOS  # noqa: E402
+from capsim.loop.policy import BATHING_TARGET  # noqa: E402
+from capsim.loop.trial import SCENARIOS  # noqa: E402
 
 SWEEPS = {
     "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),
@@ -134,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
               "default_setpoint_pressure_pa": setpoint_pressure(), "sweeps": {}}
     md = ["# Bathing sweeps (ground-truth estimate)", "",
           f"Each sweep varies one world parameter with the rest at its default (thickness "
-          f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.washcloth; "
-          f"the arm's joint gains '{robot.DEFAULT_GAINS}', capsim.robot.ARM_GAINS), "
+          f"{1e3 * washcloth.THICKNESS:g} mm, modulus {washcloth.COMPRESSIVE_MODULUS / 1e3:g} kPa; capsim.world.washcloth; "
+          f"the arm's joint gains '{robot.DEFAULT_GAINS}', capsim.world.robot.ARM_GAINS), "
           "1 trial per participant and value; 'progress' is the mean distance travelled along the limb. "
           "Success needs every visible particle wiped at the default threshold "
           f"({powder.MIN_PRESSURE:.0f} Pa, 5 mmHg); the 'removed @' columns are the mean fraction the same trials "

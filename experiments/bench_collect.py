@@ -26,9 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import collect, control, fileio, human, scene as scenes
+from capsim import collect, fileio
+from capsim.world import control, human, scene as scenes
 from capsim.constants import CONTROL_PERIOD
-from capsim.sensor import Sensor
+from capsim.sensing.sensor import Sensor
+from capsim.learning import collection
+from capsim.world import traversal
 
 OUT = Path(__file__).parent / "results" / "bench_collect.json"
 FULL_ITERATIONS = 500
@@ -48,9 +51,9 @@ def per_sample_costs(cover: str, samples: int = 2048, ik_steps: int = 200) -> di
     step (the arm's control tick, 10 per robot second) towards the first of them."""
     scene = scenes.build_scene("training", "collection_arm", attachment=None)
     capsules = scene.limb_capsules_world()
-    site = collect.Site("forearm", scenes.location_pose(capsules, "forearm", 0.0), capsules)
-    index = scenes.COLLECTION_LOCATIONS["forearm"][0]
-    y = site.lift(np.random.default_rng(0).uniform(collect.TARGET_LOW, collect.TARGET_HIGH, (samples, 4)))
+    site = collection.Site("forearm", traversal.location_pose(capsules, "forearm", 0.0), capsules)
+    index = traversal.COLLECTION_LOCATIONS["forearm"][0]
+    y = site.lift(np.random.default_rng(0).uniform(collection.TARGET_LOW, collection.TARGET_HIGH, (samples, 4)))
     poses = site.sensor_pose(y)
     start = time.perf_counter()
     for pose in poses:
@@ -63,10 +66,10 @@ def per_sample_costs(cover: str, samples: int = 2048, ik_steps: int = 200) -> di
         arm._control_tick()
     ik_step = (time.perf_counter() - start) / ik_steps
     sensor, in_sensor = Sensor(cover=cover), site.in_sensor_frame(poses)
-    sensor.capacitance(in_sensor[: collect.SENSOR_BATCH])  # loads the fast path
+    sensor.capacitance(in_sensor[: collection.SENSOR_BATCH])  # loads the fast path
     start = time.perf_counter()
-    for i in range(0, samples, collect.SENSOR_BATCH):
-        sensor.capacitance(in_sensor[i : i + collect.SENSOR_BATCH])
+    for i in range(0, samples, collection.SENSOR_BATCH):
+        sensor.capacitance(in_sensor[i : i + collection.SENSOR_BATCH])
     return {"label_s": label, "sensor_s": (time.perf_counter() - start) / samples, "ik_step_s": ik_step}
 
 
@@ -88,7 +91,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--cover", default="gown", help="gown or wet_cloth (default gown)")
     ns = parser.parse_args()
-    logging.getLogger("capsim.control").setLevel(logging.ERROR)  # safety stops are counted, not logged
+    logging.getLogger("capsim.world.control").setLevel(logging.ERROR)  # safety stops are counted, not logged
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder:
         args = collect.Args(out=Path(folder) / "data", iterations=ns.iterations, workers=ns.workers, cover=ns.cover)
@@ -102,7 +105,7 @@ def main() -> None:
     ik_floor = 1.0 + stages["ik_step_s"] / CONTROL_PERIOD / physics["wall_s_per_simulated_s"]
     samples = sum(s["samples"] for s in summary["locations"].values())
     full_robot = robot * FULL_ITERATIONS / ns.iterations
-    full_windows = (samples * FULL_ITERATIONS / ns.iterations) - len(collect.LOCATIONS) * (collect.dataset.WINDOW - 1)
+    full_windows = (samples * FULL_ITERATIONS / ns.iterations) - len(collection.LOCATIONS) * (collect.dataset.WINDOW - 1)
     full_wall = wall * full_robot / robot
     result = {
         "machine": machine(),

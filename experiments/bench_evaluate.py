@@ -2,7 +2,7 @@
 the same simulated time (the ratio issue 15 asks to bring to <= 2), the real-time factor with and
 without recording, where a trial's time goes, and the wall time of the paper's whole table.
 
-A trial is `capsim.trial.run_trial` for participant1, trial 0. The estimator is an untrained
+A trial is `capsim.loop.trial.run_trial` for participant1, trial 0. The estimator is an untrained
 network of the paper's size (300 -> 4 x 400 -> 4) evaluated on every window, so that its cost is
 counted, while the trial follows the scene's true label (an untrained network's output would end
 the trial early). The bathing scenarios use the wet-cloth sensor model if its fitted fast path
@@ -16,7 +16,7 @@ as it did, the cloth's contacts included), no sensing, estimation, IK or monitor
 trial's final state bit for bit (checked). For bathing this physics costs about twice the still
 arm's, so it is the fairer floor; both ratios are reported.
 Arm control alone: the same scene and steps with the paper's control structure and nothing else, the
-`capsim.control.Controller` as the follower builds it (mink IK at 10 Hz, the 500 Hz force monitor and
+`capsim.world.control.Controller` as the follower builds it (mink IK at 10 Hz, the 500 Hz force monitor and
 compliant yield) driving the sensor along the limb's traversal at y_desired's height and the loop's
 2 cm/s, the limb where it is now: no sensing or estimation. Its ratio to physics alone is the floor
 under any trial's; its mean IK step is printed beside the physics of one control period.
@@ -48,12 +48,16 @@ import mujoco
 import numpy as np
 import torch
 
-from capsim import control, evaluate, fileio, human, scene as scenes
-from capsim.follow import ADVANCE_SPEED
-from capsim.trial import World, trial_seed
-from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
+from capsim.world import control, human, scene as scenes
+from capsim import fileio
+from capsim.loop.follow import ADVANCE_SPEED
+from capsim.loop.trial import World, trial_seed
+from capsim.learning.network import Estimator, HeightBaseline, Normalisation, make_network
 from capsim.constants import CONTROL_PERIOD, WINDOW
-from capsim.sensor import Sensor
+from capsim.sensing.sensor import Sensor
+from capsim import errors
+from capsim.loop import trial
+from capsim.world import traversal
 
 TARGET_RATIO = 2.0
 """Issue 15: a trial's wall time at most twice that of its physics alone."""
@@ -89,19 +93,19 @@ class NetworkCost:
 def _sensor(cover: str) -> tuple[Sensor, str]:
     sensor = Sensor(cover=cover)
     try:
-        evaluate.check_sensor(sensor)
+        trial.check_sensor(sensor)
         return sensor, cover
-    except evaluate.ConfigurationError:
+    except errors.ConfigurationError:
         return Sensor(cover="gown"), f"gown (stand-in: no {cover} fast path)"
 
 
 def _trial(name: str, repeats: int, record: Path | None = None) -> dict:
-    scenario = evaluate.SCENARIOS[name]
+    scenario = trial.SCENARIOS[name]
     sensor, used = _sensor(scenario.cover)
     walls, cpus = [], []
     for _ in range(repeats):
         started, cpu = time.perf_counter(), time.process_time()
-        metrics = evaluate.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor, record=record)["metrics"]
+        metrics = trial.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor, record=record)["metrics"]
         walls.append(time.perf_counter() - started)
         cpus.append(time.process_time() - cpu)
     simulated = metrics["duration_s"] + 0.5  # the traverse and the first window
@@ -114,7 +118,7 @@ def _trial(name: str, repeats: int, record: Path | None = None) -> dict:
 def _bench_scene(name: str) -> scenes.Scene:
     """The scenario's scene for participant1, trial 0, built as the trial builds it (the washcloth
     configured for bathing), at its start."""
-    scenario = evaluate.SCENARIOS[name]
+    scenario = trial.SCENARIOS[name]
     motion = None if scenario.motion == "static" else human.Motion(
         scenario.motion, seed=trial_seed(0, name, "participant1", 0))
     scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.start_height)
@@ -138,7 +142,7 @@ def _replayed(name: str, repeats: int) -> dict:
     """Wall time of MuJoCo alone replaying one trial's physics: the trial's scene from the state
     its first physics step started at, each step's actuator commands as the trial set them
     (module docstring). The replay must end in the trial's final state bit for bit."""
-    scenario = evaluate.SCENARIOS[name]
+    scenario = trial.SCENARIOS[name]
     sensor, _ = _sensor(scenario.cover)
     built, commands = [], []
     build_scene, step = scenes.build_scene, scenes.Scene.step
@@ -155,7 +159,7 @@ def _replayed(name: str, repeats: int) -> dict:
 
     scenes.build_scene, scenes.Scene.step = build_and_keep, step_and_record
     try:
-        evaluate.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
+        trial.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
     finally:
         scenes.build_scene, scenes.Scene.step = build_scene, step
     scene, final = built[0], _state(built[0])
@@ -185,7 +189,7 @@ def _state(scene: scenes.Scene) -> np.ndarray:
 
 def _arm_only(name: str, steps: int, repeats: int) -> dict:
     """Wall time of the scene stepped `steps` times under the arm's controller alone (module docstring)."""
-    scenario = evaluate.SCENARIOS[name]
+    scenario = trial.SCENARIOS[name]
     walls = []
     periods = round(steps * scenes.TIMESTEP / CONTROL_PERIOD)
     for _ in range(repeats):
@@ -196,7 +200,7 @@ def _arm_only(name: str, steps: int, repeats: int) -> dict:
         started = time.perf_counter()
         for period in range(periods):
             distance = ADVANCE_SPEED * CONTROL_PERIOD * (period + 1)
-            arm.set_target(scenes.traversal_pose(scene.limb_capsules_world(), scene.limb, distance, height))
+            arm.set_target(traversal.traversal_pose(scene.limb_capsules_world(), scene.limb, distance, height))
             arm.step()
         walls.append(time.perf_counter() - started)
     return {"periods": periods, "wall_s": min(walls), "wall_s_all": walls, "halted": arm.halted,
@@ -217,11 +221,11 @@ class _TimedController(control.Controller):
 
 def _breakdown() -> dict:
     """Cumulative seconds of each part of one dressing-static trial (BREAKDOWN), and the total."""
-    scenario = evaluate.SCENARIOS["dressing-static"]
+    scenario = trial.SCENARIOS["dressing-static"]
     sensor, _ = _sensor(scenario.cover)
     profile = cProfile.Profile()
     profile.enable()
-    evaluate.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
+    trial.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)
     profile.disable()
     stats = pstats.Stats(profile).stats
     seconds = {}
@@ -268,7 +272,7 @@ def main() -> None:
     plain = _trial("dressing-static", args.repeats)
     with tempfile.TemporaryDirectory() as folder:
         recorded = _trial("dressing-static", args.repeats, Path(folder) / "trial.rrd")
-    per_scenario = [plain] + [_trial(name, args.repeats) for name in list(evaluate.SCENARIOS)[1:]]
+    per_scenario = [plain] + [_trial(name, args.repeats) for name in list(trial.SCENARIOS)[1:]]
     timestep = scenes.TIMESTEP
     for row in per_scenario:
         physics = _physics_only(row["scenario"], round(row["simulated_s"] / timestep), args.repeats)

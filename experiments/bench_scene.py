@@ -3,9 +3,9 @@
 The run: the training subject in the dressing pose with vertical arm motion; the controller's
 target slides along the moving arm's traversal (hand to shoulder, 5 cm above the arm, taken
 from the true limb pose) at 2 cm/s; inverse
-kinematics at 10 Hz, physics at 500 Hz, and at 100 Hz the sensor reads the limb (capsim.sensor's
+kinematics at 10 Hz, physics at 500 Hz, and at 100 Hz the sensor reads the limb (capsim.sensing.sensor's
 fast path, when it is available) and the label is computed. With recording, every 100 Hz sample
-also goes to a rerun file through capsim.record.Recorder.
+also goes to a rerun file through capsim.loop.record.Recorder.
 
     python experiments/bench_scene.py [--duration 10] [--out experiments/results/bench_scene.json]
 """
@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import human, scene
-from capsim.control import Controller, ForceMonitor
+from capsim.world import human, scene
+from capsim.world.control import Controller, ForceMonitor
+from capsim.world import robot
+from capsim.world import traversal
 
 SAMPLE_PERIOD = 0.01  # s, 100 Hz sensor
 TRAVEL_SPEED = 0.02  # m/s along the limb
@@ -33,13 +35,13 @@ HEIGHT = 0.05  # m above the arm
 def _sensor() -> tuple[Callable[[np.ndarray], np.ndarray] | None, str]:
     """The fast sensor model, or None and the reason it cannot be used."""
     try:
-        from capsim.sensor import Sensor
+        from capsim.sensing.sensor import Sensor
 
         sensor = Sensor()
         sensor.capacitance(np.zeros((0, 7)), method="fast")
     except Exception as error:  # any failure means "no sensor", reported in the results
         return None, f"{type(error).__name__}: {error}"
-    return (lambda capsules: sensor.capacitance(capsules, method="fast")), "capsim.sensor.Sensor fast path"
+    return (lambda capsules: sensor.capacitance(capsules, method="fast")), "capsim.sensing.sensor.Sensor fast path"
 
 
 def run(duration: float, record_dir: Path | None, sensor: Callable[[np.ndarray], np.ndarray] | None) -> dict:
@@ -47,15 +49,15 @@ def run(duration: float, record_dir: Path | None, sensor: Callable[[np.ndarray],
     controller = Controller(built, monitor=ForceMonitor(10.0))
     recorder = None
     if record_dir is not None:
-        from capsim.record import Recorder
+        from capsim.loop.record import Recorder
 
-        recorder = Recorder(record_dir / "bench.rrd", built.model, sensor_site=scene.SENSOR_SITE)
+        recorder = Recorder(record_dir / "bench.rrd", built.model, sensor_site=robot.SENSOR_SITE)
     samples = round(duration / SAMPLE_PERIOD)
     start = time.perf_counter()
     for k in range(samples):
         if k % 10 == 0:
             capsules = built.limb_capsules_world()
-            controller.set_target(scene.traversal_pose(capsules, built.limb, TRAVEL_SPEED * built.time, HEIGHT))
+            controller.set_target(traversal.traversal_pose(capsules, built.limb, TRAVEL_SPEED * built.time, HEIGHT))
         controller.step(SAMPLE_PERIOD)
         readings = None if sensor is None else sensor(built.capsules_in_sensor_frame())
         label = built.label()

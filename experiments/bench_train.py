@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from capsim import fileio
-from capsim.estimator import make_network
+from capsim.learning.network import make_network
 from capsim.train import gather, make_optimiser, train_step
 
 WINDOWS = 630_000

@@ -19,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim import human  # noqa: E402
+from capsim.world import human  # noqa: E402
 from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 
 SWEEPS = {
@@ -29,7 +29,7 @@ SWEEPS = {
     "dressing_drift_gain": ("drift_gain", "drift common to the pins (fraction)", "model"),
     "dressing_sleeve_ground_truth": ("sleeve_radius", "sleeve opening radius (m)", "ground truth"),
     "dressing_loop_ablation": ("loop_off", "loop option switched off", "model"),
-    "dressing_arm_gains": ("arm_gains", "arm joint gain set (capsim.robot.ARM_GAINS)", "ground truth"),
+    "dressing_arm_gains": ("arm_gains", "arm joint gain set (capsim.world.robot.ARM_GAINS)", "ground truth"),
 }
 """Sweep name -> (its axis, the axis label, the estimator)."""
 METRICS = ("mean_distance_cm", "mean_height_cm", "mean_abs_py_cm", "mae_theta_z_deg", "max_force_n")

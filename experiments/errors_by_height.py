@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import dataset, fileio
-from capsim.estimator import load_estimator
+from capsim.learning import dataset
+from capsim import fileio
+from capsim.learning.network import load_estimator
 from capsim.train import VALIDATION, errors, split_by_trajectory
 
 BANDS_CM = ((0, 2), (2, 5), (5, 8), (8, 15.01))

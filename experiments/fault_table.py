@@ -1,7 +1,7 @@
 """Fault table (issue 13): every scenario under every fault, on the shipped models.
 
 For each scenario (dressing-static, -vertical, -lateral, bathing-leg, -arm) and each fault of
-`capsim.faults` at its defaults (onset 5 s into the traverse; electrode 1; emi 5 bursts/s of
+`capsim.loop.faults` at its defaults (onset 5 s into the traverse; electrode 1; emi 5 bursts/s of
 200 counts; drift-step +30 counts; jerk 6 cm in 0.2 s into the tool), one trial (participant 1,
 trial 0) with the shipped estimator of the scenario's cover: success, the force (max of the
 100 Hz F/T samples and peak over every 2 ms physics step, against the threshold + 1 N), whether
@@ -29,13 +29,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from tqdm import tqdm  # noqa: E402
 
 from capsim import fileio, resources  # noqa: E402
-from capsim.estimator import load_estimator  # noqa: E402
-from capsim.faults import FAULT_NAMES, parse_fault  # noqa: E402
-from capsim.policy import GroundTruth, Model  # noqa: E402
+from capsim.learning.network import load_estimator  # noqa: E402
+from capsim.loop.faults import FAULT_NAMES, parse_fault  # noqa: E402
+from capsim.loop.policy import GroundTruth, Model  # noqa: E402
 from capsim.processes import die_with_parent, ordered_results  # noqa: E402
-from capsim.robot import ARM_GAINS, DEFAULT_GAINS  # noqa: E402
-from capsim.sensor import Sensor  # noqa: E402
-from capsim.trial import SCENARIOS, World, run_trial  # noqa: E402
+from capsim.world.robot import ARM_GAINS, DEFAULT_GAINS  # noqa: E402
+from capsim.sensing.sensor import Sensor  # noqa: E402
+from capsim.loop.trial import SCENARIOS, World, run_trial  # noqa: E402
 
 PARTICIPANT, TRIAL, SEED = "participant1", 0, 0
 KEYS = ("success", "stop", "max_force_n", "peak_force_n", "fault_detected", "detection_check", "detection_latency_s",
@@ -78,8 +78,8 @@ def report(cells: list[dict], models: dict, arm_gains: str) -> str:
         "",
         f"One trial per cell ({PARTICIPANT}, trial {TRIAL}, seed {SEED}), the shipped models: "
         + ", ".join(f"{cover} `{path}`" for cover, path in models.items())
-        + f"; the arm's joint gains `{arm_gains}` (`capsim.robot.ARM_GAINS`)"
-        + ". Faults at their defaults (`capsim.faults`), 5 s into the traverse. Force: the largest of the 100 Hz "
+        + f"; the arm's joint gains `{arm_gains}` (`capsim.world.robot.ARM_GAINS`)"
+        + ". Faults at their defaults (`capsim.loop.faults`), 5 s into the traverse. Force: the largest of the 100 Hz "
         "F/T samples and the peak over every 2 ms physics step, against the force threshold + 1 N (11 N "
         "dressing, 21 N bathing). `python experiments/fault_table.py` writes this file and fault_table.json.",
         "",

@@ -2,7 +2,7 @@
 
 For a straight limb (radius 3.75 cm by default) at poses drawn over S (p_y in [-10, 10] cm,
 theta_y and theta_z in [-pi/8, pi/8]) in bands of the height p_z, this computes the fast path's
-Jacobian of the mean counts and the bound `capsim.ceiling.crb` of one 50-sample window under the
+Jacobian of the mean counts and the bound `capsim.sensing.ceiling.crb` of one 50-sample window under the
 readout model: white noise (with rounding) only, plus the per-pin drift, plus the common gain
 drift, all; under the current readout defaults and under the earlier one (0.5-count per-pin
 drift, no gain drift). Poses whose plate comes within 6 mm of the limb are redrawn (the
@@ -23,9 +23,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capsim import ceiling, fileio, geometry, human
-from capsim.readout import ReadoutConfig
-from capsim.sensor import Sensor
+from capsim.sensing import ceiling
+from capsim import fileio, geometry
+from capsim.world import human
+from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.sensor import Sensor
 
 COVERS = ("gown", "wet_cloth")
 BANDS_CM = ((0, 2), (2, 4), (4, 6), (6, 8), (8, 10), (10, 15))
@@ -216,7 +218,7 @@ def markdown(report: dict) -> str:
            f"per band, uniform over S (p_y in [-10, 10] cm, angles in [-22.5, 22.5] deg), redrawn where the plate "
            f"comes within {MIN_CLEARANCE * 1000:g} mm of the limb. The bound is on the standard deviation of any "
            "unbiased estimator from that window; median over the band's poses (90th percentile in brackets)."), "",
-           ("Readout (`capsim.readout.ReadoutConfig`): white noise 0.2-1.0 count per pin plus rounding (1/12 count^2 "
+           ("Readout (`capsim.sensing.readout.ReadoutConfig`): white noise 0.2-1.0 count per pin plus rounding (1/12 count^2 "
            "per sample); current defaults add a per-pin drift of 0.1 count and a common gain drift of 1e-3 of each "
            "reading, constant over the window; the earlier default had a 0.5-count per-pin drift and no gain drift."), ""]
     s = report["sanity"]

@@ -2,7 +2,7 @@
 
 The fault table's jerk moves the limb 6 cm in 0.2 s (peak speed 0.56 m/s) into the tool. Here the
 same jerk (size 6 cm, toward the sensor, 5 s into the traverse) takes 0.1-0.8 s, so its peak
-limb speed (1.875 size / duration, `capsim.faults.Jerk`) runs from 1.1 m/s down to 0.14 m/s, in
+limb speed (1.875 size / duration, `capsim.loop.faults.Jerk`) runs from 1.1 m/s down to 0.14 m/s, in
 every scenario, with the shipped estimator of the scenario's cover (participant 1, trial 0,
 seed 0, as the fault table). Each cell reports the largest 100 Hz F/T sample and the peak over
 every 2 ms physics step against the threshold + 1 N.
@@ -25,7 +25,7 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from capsim.trial import SCENARIOS  # noqa: E402
+from capsim.loop.trial import SCENARIOS  # noqa: E402
 from fault_table import arguments, run_cells  # noqa: E402
 from sweep_reports import write_report  # noqa: E402
 

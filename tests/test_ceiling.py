@@ -1,13 +1,15 @@
-"""Tests for capsim.ceiling: the Cramér-Rao algebra, the Jacobian, the window covariance, the pose."""
+"""Tests for capsim.sensing.ceiling: the Cramér-Rao algebra, the Jacobian, the window covariance, the pose."""
 
 import math
 
 import numpy as np
 import pytest
 
-from capsim import ceiling, geometry, human
-from capsim.readout import ReadoutConfig
-from capsim.sensor import electrode_centers
+from capsim.sensing import ceiling
+from capsim import geometry
+from capsim.world import human
+from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.layout import electrode_centers
 
 
 def test_crb_of_a_decoupled_linear_model_is_noise_over_gain():

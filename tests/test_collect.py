@@ -16,12 +16,19 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from capsim import collect, dataset, human, limb_poses, scene as scenes
-from capsim.collect import (LIFT_CLEARANCE, ROTATION_SPEED, TARGET_HIGH, TARGET_LOW, TRANSLATION_SPEED, Args,
-                            CommandPath, ConfigurationError, Site, collect as run_collection, draw_iteration,
-                            plate_clearance)
-from capsim.readout import ReadoutConfig, Teensy
-from capsim.sensor import electrode_centers
+from capsim import collect
+from capsim.learning import dataset
+from capsim.world import human, scene as scenes
+from capsim.sensing import limb_poses
+from capsim.learning.collection import CommandPath, LIFT_CLEARANCE, ROTATION_SPEED, Site, TARGET_HIGH, TARGET_LOW, TRANSLATION_SPEED, draw_iteration
+from capsim.collect import Args, collect as run_collection
+from capsim.errors import ConfigurationError
+from capsim.sensing.layout import plate_clearance
+from capsim.sensing.readout import ReadoutConfig, Teensy
+from capsim.sensing.layout import electrode_centers
+from capsim.learning import collection
+from capsim.world import traversal
+from capsim import constants
 
 LOCATIONS = ("forearm", "ankle")
 TINY = dict(iterations=3, seed=7, locations=LOCATIONS, chunk=2)
@@ -70,7 +77,7 @@ def _assert_same(a, b) -> None:
     for key in arrays_a:
         np.testing.assert_array_equal(arrays_a[key], arrays_b[key], err_msg=str(key))
     for location in LOCATIONS:
-        assert collect.stats_path(a, location).read_text() == collect.stats_path(b, location).read_text()
+        assert collection.stats_path(a, location).read_text() == collection.stats_path(b, location).read_text()
 
 
 @pytest.fixture(scope="module")
@@ -81,10 +88,10 @@ def tiny(tmp_path_factory):
 
 
 def _site(location: str) -> Site:
-    limb = "arm" if location in scenes.LIMB_LOCATIONS["arm"] else "leg"
-    scene = scenes.build_scene("training", collect.POSES[limb], attachment=None)
+    limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
+    scene = scenes.build_scene("training", collection.POSES[limb], attachment=None)
     capsules = scene.limb_capsules_world()
-    return Site(location, scenes.location_pose(capsules, location, 0.0), capsules)
+    return Site(location, traversal.location_pose(capsules, location, 0.0), capsules)
 
 
 def test_plate_clearance_is_the_gap_to_the_electrode_face():
@@ -153,7 +160,7 @@ def test_windows_end_at_the_sample_of_their_label(tiny):
     for k in np.random.default_rng(0).choice(len(data), 50, replace=False):
         stream = data.streams[data.location[k]]
         t = data.sample[k]
-        np.testing.assert_array_equal(data.windows[k], stream.readings[t - dataset.WINDOW + 1 : t + 1])
+        np.testing.assert_array_equal(data.windows[k], stream.readings[t - constants.WINDOW + 1 : t + 1])
         np.testing.assert_array_equal(data.labels[k], stream.labels[t])
         assert data.iteration[k] == stream.iteration[t]
     for stream in data.streams:  # sample j, at (j + 1) / 100 s, belongs to the command segment holding that time
@@ -272,7 +279,8 @@ def test_the_module_runs_as_a_command(tmp_path):
 
 
 def test_clamped_clears_a_limb_pressing_on_the_plate_edge():
-    from capsim.collect import SENSOR_CLEARANCE, clamped, plate_clearance
+    from capsim.learning.collection import SENSOR_CLEARANCE, clamped
+    from capsim.sensing.layout import plate_clearance
 
     beside_edge = [[0.09, -0.2, -0.001, 0.09, 0.2, -0.001, 0.04]]  # cuts the plate's +x edge
     clear = [[-0.2, 0.0, -0.05, 0.2, 0.0, -0.05, 0.04]]

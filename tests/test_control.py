@@ -6,7 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim import control, geometry, ik, robot, scene
+from capsim.world import control, ik, robot, scene
+from capsim import geometry
+from capsim.world import traversal
 
 
 @pytest.fixture
@@ -15,7 +17,7 @@ def dressing() -> scene.Scene:
 
 
 def _start(built: scene.Scene, height: float) -> np.ndarray:
-    return scene.start_pose(built.limb_capsules_world(), built.pose, height)
+    return traversal.start_pose(built.limb_capsules_world(), built.pose, height)
 
 
 def _tool_clearance(built: scene.Scene) -> float:
@@ -71,7 +73,7 @@ def test_solve_ik_rejects_bad_input(dressing):
 def test_force_monitor_trips_once_and_says_so(caplog):
     monitor = control.ForceMonitor(threshold=10.0)
     assert not monitor.check(np.array([0.0, 6.0, 7.9]), 0.5)
-    with caplog.at_level(logging.WARNING, logger="capsim.control"):
+    with caplog.at_level(logging.WARNING, logger="capsim.world.control"):
         assert monitor.check(np.array([0.0, 6.0, 8.1]), 0.75)
     assert monitor.tripped and monitor.trip_force == pytest.approx(10.08, abs=0.01)
     assert monitor.trip_time == 0.75
@@ -118,9 +120,9 @@ def test_force_monitor_reads_any_three_numbers_alike():
 def test_controller_brings_the_sensor_to_its_target(dressing):
     controller = control.Controller(dressing)
     start = dressing.sensor_pose()
-    target = scene.traversal_poses(dressing.limb_capsules_world(), "arm", 0.04, 5)[2]
+    target = traversal.traversal_poses(dressing.limb_capsules_world(), "arm", 0.04, 5)[2]
     limits = np.array(list(robot.JOINT_VELOCITY_LIMITS.values()))
-    dofs = [dressing.model.joint(name).dofadr[0] for name in scene.ARM_JOINTS]
+    dofs = [dressing.model.joint(name).dofadr[0] for name in robot.ARM_JOINTS]
     controller.set_target(target)
     fastest = np.zeros(len(dofs))
     travel = []

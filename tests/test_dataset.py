@@ -1,4 +1,4 @@
-"""Tests of capsim.dataset: writing streams, loading them as windows, refusing bad data."""
+"""Tests of capsim.learning.dataset: writing streams, loading them as windows, refusing bad data."""
 
 import json
 import math
@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from capsim import dataset
-from capsim.dataset import WINDOW, load, stored_ranges, write_meta, write_part
+from capsim.learning import dataset
+from capsim.constants import WINDOW
+from capsim.learning.dataset import load, stored_ranges, write_meta, write_part
 
 FREE_SPACE = 500.0
 ELECTRODE_X = np.tile([-0.0425, 0.0, 0.0425], 2)

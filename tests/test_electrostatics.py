@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from capsim import electrostatics as es
-from capsim import meshing
+from capsim.sensing import electrostatics as es
+from capsim.sensing import meshing
 
 EPS0 = es.EPS0
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import capsim.envs  # noqa: F401  (registers the environments)
-from capsim.sensor import Sensor
+import capsim.loop.envs  # noqa: F401  (registers the environments)
+from capsim.sensing.sensor import Sensor
 
 
 @pytest.mark.parametrize("env_id", ["capsim/Dressing-v0", "capsim/Bathing-v0"])

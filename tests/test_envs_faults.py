@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import capsim.envs  # noqa: F401  (registers the environments)
-from capsim.faults import FaultError
+import capsim.loop.envs  # noqa: F401  (registers the environments)
+from capsim.loop.faults import FaultError
 
 
 def _episode(env, **reset):

@@ -7,20 +7,25 @@ import numpy as np
 import pytest
 import torch
 
-from capsim import evaluate, fastpath, resources, scene as scenes
-from capsim.meshing import capsule_sdf
-from capsim.powder import BURIED_DEPTH, SPACING, THRESHOLDS, Powder
-from capsim.policy import GroundTruth
-from capsim.estimator import Estimator, HeightBaseline, Normalisation, make_network
-from capsim.readout import ReadoutConfig
-from capsim.sensor import Sensor
+from capsim import evaluate, resources
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.world import scene as scenes
+from capsim.sensing.meshing import capsule_sdf
+from capsim.world.powder import BURIED_DEPTH, SPACING, THRESHOLDS, Powder
+from capsim.loop.policy import GroundTruth
+from capsim.learning.network import Estimator, HeightBaseline, Normalisation, make_network
+from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.sensor import Sensor
+from capsim.loop import trial
+from capsim.study import evaluation
+from capsim.world import traversal
 
-STATIC = evaluate.SCENARIOS["dressing-static"]
+STATIC = trial.SCENARIOS["dressing-static"]
 
 
 @pytest.fixture(scope="module")
 def ground_truth_trial() -> dict:
-    return evaluate.run_trial(STATIC, "participant1", 0, GroundTruth(), sensor=Sensor(cover="gown"))
+    return trial.run_trial(STATIC, "participant1", 0, GroundTruth(), sensor=Sensor(cover="gown"))
 
 
 def test_dressing_static_succeeds_with_the_ground_truth(ground_truth_trial):
@@ -33,12 +38,12 @@ def test_dressing_static_succeeds_with_the_ground_truth(ground_truth_trial):
 
 
 def test_a_trial_is_a_function_of_its_seed(ground_truth_trial):
-    again = evaluate.run_trial(STATIC, "participant1", 0, GroundTruth(), sensor=Sensor(cover="gown"))
+    again = trial.run_trial(STATIC, "participant1", 0, GroundTruth(), sensor=Sensor(cover="gown"))
     first, second = dict(ground_truth_trial["metrics"]), dict(again["metrics"])
     first.pop("wall_s"), second.pop("wall_s")
     assert first == second
     assert again["series"] == ground_truth_trial["series"]
-    assert evaluate.trial_seed(0, "dressing-static", "participant1", 0) != evaluate.trial_seed(
+    assert trial.trial_seed(0, "dressing-static", "participant1", 0) != trial.trial_seed(
         0, "dressing-static", "participant1", 1
     )
 
@@ -53,16 +58,16 @@ class _Blind:
 
 
 def test_the_sleeve_snags_when_the_tool_rises_off_the_arm():
-    metrics = evaluate.run_trial(STATIC, "participant1", 0, _Blind(), sensor=Sensor(cover="gown"))["metrics"]
+    metrics = trial.run_trial(STATIC, "participant1", 0, _Blind(), sensor=Sensor(cover="gown"))["metrics"]
     assert metrics["stop"] == "snag" and metrics["snagged"]
     assert not metrics["success"]
     assert metrics["min_sleeve_slack_cm"] <= 0.0
 
 
 def test_results_json_has_the_design_schema_and_recordings(tmp_path):
-    args = evaluate.Args(task="dressing", scenarios=("dressing-static",), participants=1, trials=1,
+    args = evaluation.Args(task="dressing", scenarios=("dressing-static",), participants=1, trials=1,
                          estimator="open-loop", out=tmp_path / "out", record=True)
-    evaluate.evaluate(args, progress=False)
+    evaluation.evaluate(args, progress=False)
     results = json.loads((tmp_path / "out" / "results.json").read_text())
     row = results["scenarios"]["dressing-static"]
     assert isinstance(row["trials"], int) and isinstance(row["successes"], int) and row["trials"] == 1
@@ -105,16 +110,16 @@ def test_bad_input_is_one_line_and_status_2(argv, message, tmp_path, capsys):
 
 def test_a_model_for_the_window_runs(tmp_path):
     _checkpoint(tmp_path / "model.pt", 50)
-    estimator = evaluate.make_estimator("model", evaluate.Args(task="dressing", model=tmp_path / "model.pt"))
+    estimator = evaluation.make_estimator("model", evaluation.Args(task="dressing", model=tmp_path / "model.pt"))
     assert estimator(np.full((50, 6), 500.0), np.zeros(4)).shape == (4,)
-    baseline = evaluate.make_estimator("baseline", evaluate.Args(task="dressing", model=tmp_path / "model.pt"))
+    baseline = evaluation.make_estimator("baseline", evaluation.Args(task="dressing", model=tmp_path / "model.pt"))
     assert baseline(np.full((50, 6), 500.0), np.zeros(4))[[0, 2, 3]].tolist() == [0.0, 0.0, 0.0]
 
 
 def test_bathing_traverses_the_leg_pressing_the_cloth_with_a_stand_in_sensor():
     # The gown's fast path stands in (the ground truth ignores readings). Whether the cloth presses
     # hard enough to wipe is the world's result, not the test's: the fraction removed is reported.
-    metrics = evaluate.run_trial(evaluate.SCENARIOS["bathing-leg"], "participant1", 0, GroundTruth(),
+    metrics = trial.run_trial(trial.SCENARIOS["bathing-leg"], "participant1", 0, GroundTruth(),
                                  sensor=Sensor(cover="gown"))["metrics"]
     # The leg's traversal ends 1 cm short of its end (the arm holds at its collision margin there
     # until the time limit) or at the end.
@@ -131,7 +136,7 @@ def test_bathing_traverses_the_leg_pressing_the_cloth_with_a_stand_in_sensor():
 
 
 def test_ground_truth_rounds_the_90_degree_elbow_of_the_bathing_arm():
-    metrics = evaluate.run_trial(evaluate.SCENARIOS["bathing-arm"], "participant1", 0, GroundTruth(),
+    metrics = trial.run_trial(trial.SCENARIOS["bathing-arm"], "participant1", 0, GroundTruth(),
                                  sensor=Sensor(cover="gown"))["metrics"]
     assert metrics["stop"] == "end" and not metrics["force_stop"]
     assert metrics["progress_cm"] == pytest.approx(metrics["length_cm"], abs=0.2)
@@ -144,7 +149,7 @@ def test_no_powder_under_the_skin():
     capsules = scene.limb_capsules_world()
     assert np.all(capsule_sdf(powder.positions(capsules), capsules) > -BURIED_DEPTH)
     shin = capsules[1]
-    grid = round(np.linalg.norm(shin[3:6] - shin[:3]) * scenes.TRAVERSALS["leg"][-1][2] / SPACING) + 1
+    grid = round(np.linalg.norm(shin[3:6] - shin[:3]) * traversal.TRAVERSALS["leg"][-1][2] / SPACING) + 1
     assert len(powder) < grid * 5  # the first cm under the thigh's rounded end are left out
 
 
@@ -161,7 +166,7 @@ def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
     if cover == "wet_cloth":
         shipped = hashlib.sha256(fastpath.surrogate_path("cloth").read_bytes()).hexdigest()
         assert checkpoint["config"]["sensor"]["fastpath_sha256"] == shipped
-    scenario = evaluate.TASKS[task][0]
+    scenario = trial.TASKS[task][0]
     argv = [task, "--scenarios", scenario, "--participants", "1", "--trials", "1", "--out", str(tmp_path)]
     assert evaluate.main(argv) == 0
     results = json.loads((tmp_path / "results.json").read_text())

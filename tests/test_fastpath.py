@@ -7,15 +7,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from capsim import fastpath, layout, limb_poses, reference
-from capsim.fastpath_fit import geometry_sensor, load_poses, mirror, tolerance
-from capsim.sensor import Resolution, Sensor
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing import layout, limb_poses, reference
+from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
+from capsim.fastpath_fit import mirror
+from capsim.sensing.layout import Resolution
+from capsim.sensing.sensor import Sensor
+from capsim.sensing.fastpath import features
 
 VALIDATION = Path(__file__).resolve().parent.parent / "experiments" / "data"
 
 
 def test_probes_are_mirror_symmetric():
-    probes = fastpath.probe_points()
+    probes = features.probe_points()
     for axis in (0, 1):
         flipped = probes.copy()
         flipped[:, axis] *= -1
@@ -27,14 +31,14 @@ def test_probes_are_mirror_symmetric():
 def test_features_follow_the_limb():
     near = np.array([[-0.2, 0, -0.05, 0.2, 0, -0.05, 0.04]])
     far = np.array([[-0.2, 0, -0.15, 0.2, 0, -0.15, 0.04]])
-    f_near, f_far = fastpath.features(near), fastpath.features(far)
-    n_probes, n_plate = len(fastpath.probe_points()), 35
+    f_near, f_far = features.features(near), features.features(far)
+    n_probes, n_plate = len(features.probe_points()), 35
     assert f_near.shape == (n_probes + 4 * n_plate,)  # distances; direction and radius on the plate
     # At the plate centre the signed distance is the gap, 1 cm: log(1 cm / 1 cm) = 0.
-    centre = np.argmin(np.linalg.norm(fastpath.probe_points(), axis=1))
+    centre = np.argmin(np.linalg.norm(features.probe_points(), axis=1))
     assert f_near[centre] == pytest.approx(0.0, abs=1e-9)
     assert np.all(f_far[:35] > f_near[:35])
-    assert fastpath.features(np.stack([near, far])).shape == (2, len(f_near))
+    assert features.features(np.stack([near, far])).shape == (2, len(f_near))
 
 
 def test_cloth_features_follow_the_reference_contact_rule():
@@ -42,7 +46,7 @@ def test_cloth_features_follow_the_reference_contact_rule():
     # Skin 3 mm under the cloth's mid-plane (touching) over x > 0, far from it over x < 0.
     limb = np.array([[0.01, -0.2, -0.008 - 0.05, 0.01, 0.2, -0.008 - 0.05, 0.05]])
     quads = np.prod(sensor.resolution.cloth_divisions)
-    got = fastpath.cloth_features(limb[None].astype(np.float32), fastpath.fit_parameters(sensor))[0]
+    got = features.cloth_features(limb[None].astype(np.float32), fastpath.fit_parameters(sensor))[0]
     assert got.shape == (2 * quads,)
     _, _, contact = reference._cloth_panels(sensor, limb)
     touching = got[quads:]
@@ -50,14 +54,14 @@ def test_cloth_features_follow_the_reference_contact_rule():
     # only where the skin is within half the cloth's thickness.
     assert touching.sum() * 2 == pytest.approx(np.count_nonzero(contact))
     assert 0 < touching.sum() < quads
-    assert fastpath.features(limb, cloth=fastpath.fit_parameters(sensor)).shape == (len(fastpath.features(limb)) + 2 * quads,)
+    assert features.features(limb, cloth=fastpath.fit_parameters(sensor)).shape == (len(features.features(limb)) + 2 * quads,)
 
 
 def test_torch_circuit_is_the_sensor_circuit():
     import torch
 
     from capsim.fastpath_fit import ReadingsLoss, circuit_readings, decode_torch
-    from capsim.sensor import measure
+    from capsim.sensing.circuit import measure
 
     poses = load_poses(VALIDATION / "fastpath_validation_cloth")
     sensor = geometry_sensor("cloth")

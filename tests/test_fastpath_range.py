@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from capsim import fastpath
-from capsim.sensor import Sensor
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing.sensor import Sensor
 
 COUNTS_PER_FARAD = 5e13
 

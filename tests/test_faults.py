@@ -1,11 +1,11 @@
-"""Fault injection (capsim.faults): parsing, the sensor faults on a stream of counts, the jerk."""
+"""Fault injection (capsim.loop.faults): parsing, the sensor faults on a stream of counts, the jerk."""
 
 import math
 
 import numpy as np
 import pytest
 
-from capsim.faults import FULL_SCALE, Fault, FaultError, Jerk, SensorFaults, parse_fault, parse_faults
+from capsim.loop.faults import FULL_SCALE, Fault, FaultError, Jerk, SensorFaults, parse_fault, parse_faults
 
 
 def test_parse_defaults_and_parameters():

@@ -3,13 +3,17 @@
 import numpy as np
 import pytest
 
-from capsim import follow, geometry, human, policy as policies, scene
-from capsim.sensor import Sensor
+from capsim.loop import follow, policy as policies
+from capsim import geometry
+from capsim.world import human, scene
+from capsim.sensing.sensor import Sensor
+from capsim.world import traversal
+from capsim import constants
 
 
 def test_a_step_moves_the_label_by_the_action():
     capsules = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.04]])
-    limb_frame = scene.surface_pose(capsules[0], 0.5, 0.0, 1.0)
+    limb_frame = traversal.surface_pose(capsules[0], 0.5, 0.0, 1.0)
     y = np.array([0.01, 0.05, 0.1, -0.2])
     u = np.array([-0.004, 0.003, 0.02, 0.05])
     pose = limb_frame @ geometry.label_pose(y)
@@ -23,7 +27,7 @@ def test_a_step_moves_the_label_by_the_action():
 
 
 def test_level_removes_roll_and_keeps_the_heading():
-    pitched = scene.surface_pose(np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.866, 0.03]), 0.5, 0.01, 1.0)
+    pitched = traversal.surface_pose(np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.866, 0.03]), 0.5, 0.01, 1.0)
     rolled = pitched.copy()
     c, s = np.cos(0.7), np.sin(0.7)
     rolled[:3, :3] = pitched[:3, :3] @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
@@ -47,7 +51,7 @@ def test_pd_law_uses_the_papers_gains():
     np.testing.assert_allclose(u, np.array([0.025, 0.025, 0.1, 0.1]) * (policies.DRESSING_TARGET - first))
     second = first + np.array([0.01, 0.0, 0.0, 0.0])
     u, _ = policy(np.zeros((50, 6)), second)
-    rate = -(second - first) / policies.CONTROL_PERIOD
+    rate = -(second - first) / constants.CONTROL_PERIOD
     kp, kd = np.array(policies.STATIC_GAINS.kp), np.array(policies.STATIC_GAINS.kd)
     expected = kp * (policies.DRESSING_TARGET - second) + kd * rate
     np.testing.assert_allclose(u, expected)
@@ -95,7 +99,7 @@ def test_rate_filter_fits_the_slope_of_the_last_half_second():
     jitter = np.outer((-1.0) ** np.arange(40), [0.01, 0.0, 0.0, 0.0])
     filtered = _rates(jitter, no_limit)[5:, 0]
     raw = _rates(jitter, policies.LoopOptions(rate_filter=False, limit_to_range=False))[5:, 0]
-    np.testing.assert_allclose(np.abs(raw), 0.02 / policies.CONTROL_PERIOD)
+    np.testing.assert_allclose(np.abs(raw), 0.02 / constants.CONTROL_PERIOD)
     assert np.abs(filtered).max() < 0.25 * np.abs(raw).min()
 
 
@@ -112,7 +116,7 @@ def test_the_commanded_label_stays_in_the_training_range():
 
 
 def test_within_lead_keeps_the_target_near_the_measured_pose():
-    measured = scene.surface_pose(np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.1, 0.04]), 0.3, 0.05, 1.0)
+    measured = traversal.surface_pose(np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.1, 0.04]), 0.3, 0.05, 1.0)
     near = measured @ follow.step_transform(np.zeros(4), np.array([0.004, -0.006, 0.02, 0.03]))
     np.testing.assert_allclose(follow.within_lead(near, measured), near, atol=1e-12)
     far = measured @ follow.step_transform(np.zeros(4), np.array([0.05, -0.2, 0.4, 0.0]))
@@ -126,7 +130,7 @@ def test_within_lead_keeps_the_target_near_the_measured_pose():
 
 
 def test_a_contact_task_lets_the_target_press_into_the_limb():
-    measured = scene.surface_pose(np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.1, 0.04]), 0.3, 0.05, 1.0)
+    measured = traversal.surface_pose(np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.1, 0.04]), 0.3, 0.05, 1.0)
     pressing, lifting = np.eye(4), np.eye(4)
     pressing[:3, 3] = [0.0, 0.0, -0.04]  # 4 cm into the limb along the sensor normal
     lifting[:3, 3] = [0.0, 0.0, 0.04]
@@ -145,10 +149,10 @@ def test_loop_options_by_name():
 
 def test_traversal_progress_inverts_traversal_pose():
     capsules = scene.build_scene("participant2", "bathing_leg", start_height=0.02).limb_capsules_world()
-    length = scene.traversal_length(capsules, "leg")
+    length = traversal.traversal_length(capsules, "leg")
     for distance in (0.0, 0.1, 0.3, length):
-        point = scene.traversal_pose(capsules, "leg", distance, 0.0)[:3, 3]
-        assert scene.traversal_progress(capsules, "leg", point) == pytest.approx(distance, abs=1e-6)
+        point = traversal.traversal_pose(capsules, "leg", distance, 0.0)[:3, 3]
+        assert traversal.traversal_progress(capsules, "leg", point) == pytest.approx(distance, abs=1e-6)
 
 
 def test_driving_the_tool_into_the_limb_trips_the_force_stop():

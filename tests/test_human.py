@@ -1,11 +1,11 @@
-"""Tests of capsim.human: people, poses, motions and labels."""
+"""Tests of capsim.world.human: people, poses, motions and labels."""
 
 import math
 
 import numpy as np
 import pytest
 
-from capsim.human import (
+from capsim.world.human import (
     EVALUATION_PARTICIPANTS,
     JOINT_BLEND,
     MOTION_PERIOD,

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from capsim import collect, evaluate, evaluation, fileio
+from capsim import collect, evaluate, fileio
+from capsim.study import evaluation
 
 PARENT = textwrap.dedent("""
     import signal, sys, time

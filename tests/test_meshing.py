@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from capsim import meshing
+from capsim.sensing import meshing
 
 
 def _canonical(triangles: np.ndarray) -> list:

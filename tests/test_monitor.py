@@ -1,4 +1,4 @@
-"""The sensor-fault monitor (capsim.monitor) on synthetic streams, and in trials: faults detected,
+"""The sensor-fault monitor (capsim.loop.monitor) on synthetic streams, and in trials: faults detected,
 the robot backs off, the force stop holds; a fault-free trial trips nothing."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from capsim.faults import SensorFaults, parse_fault
-from capsim.monitor import MonitorConfig, SensorMonitor, stuck_frames
+from capsim.loop.faults import SensorFaults, parse_fault
+from capsim.loop.monitor import MonitorConfig, SensorMonitor, stuck_frames
 
 FREE = np.array([464.0, 533.0, 489.0, 599.0, 413.0, 634.0])
 NOISE = np.array([0.2, 0.35, 0.5, 0.65, 0.8, 1.0])
@@ -73,14 +73,14 @@ def test_estimates_leaving_s_and_far_from_training():
 
 @pytest.fixture(scope="module")
 def gown():
-    from capsim.sensor import Sensor
+    from capsim.sensing.sensor import Sensor
 
     return Sensor(cover="gown")
 
 
 def _trial(faults, sensor, scenario="dressing-static"):
-    from capsim.policy import GroundTruth
-    from capsim.trial import SCENARIOS, run_trial
+    from capsim.loop.policy import GroundTruth
+    from capsim.loop.trial import SCENARIOS, run_trial
 
     return run_trial(SCENARIOS[scenario], "participant1", 0, GroundTruth(), sensor=sensor, faults=faults)["metrics"]
 
@@ -107,9 +107,9 @@ def test_a_fault_free_trial_trips_nothing(gown):
 
 
 def test_injection_and_detection_are_logged_in_the_recording(gown, monkeypatch, tmp_path):
-    import capsim.record
-    from capsim.policy import GroundTruth
-    from capsim.trial import SCENARIOS, run_trial
+    import capsim.loop.record
+    from capsim.loop.policy import GroundTruth
+    from capsim.loop.trial import SCENARIOS, run_trial
 
     messages = []
 
@@ -129,7 +129,7 @@ def test_injection_and_detection_are_logged_in_the_recording(gown, monkeypatch, 
         def message(self, text, level="INFO"):
             messages.append((level, text))
 
-    monkeypatch.setattr(capsim.record, "Recorder", Stub)
+    monkeypatch.setattr(capsim.loop.record, "Recorder", Stub)
     run_trial(SCENARIOS["dressing-static"], "participant1", 0, GroundTruth(), sensor=gown, faults=["stuck:at=0.2"],
               record=tmp_path / "t.rrd")
     texts = [t for _, t in messages]

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from capsim import powder as powders
-from capsim import scene, washcloth
+from capsim.world import powder as powders
+from capsim.world import scene, washcloth
+from capsim.world import traversal
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def _wipe(built: scene.Scene, pressure: float, step: float, ticks: int) -> powde
     powder = powders.Powder(built)
     capsules = built.limb_capsules_world()
     cloth = FakeCloth(built.model, np.eye(4), pressure)
-    pose = scene.surface_pose(capsules[1], 0.5, washcloth.THICKNESS - cloth.compression, -1.0)
+    pose = traversal.surface_pose(capsules[1], 0.5, washcloth.THICKNESS - cloth.compression, -1.0)
     cloth.pose = pose
     powder._cloth = cloth
     for _ in range(ticks + 1):
@@ -94,7 +95,7 @@ def test_pressing_without_sliding_keeps_the_powder(bathing):
 def test_a_cloth_lifted_off_the_skin_does_not_wipe(bathing):
     powder = powders.Powder(bathing)
     capsules = bathing.limb_capsules_world()
-    pose = scene.surface_pose(capsules[1], 0.5, washcloth.THICKNESS + 0.005, -1.0)  # face 7 mm above the skin
+    pose = traversal.surface_pose(capsules[1], 0.5, washcloth.THICKNESS + 0.005, -1.0)  # face 7 mm above the skin
     cloth = FakeCloth(bathing.model, pose, 3.0 * powders.MIN_PRESSURE)
     powder._cloth = cloth
     for _ in range(4):

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from capsim.readout import ReadoutConfig, Teensy, counts_to_capacitance
+from capsim.sensing.readout import ReadoutConfig, Teensy, counts_to_capacitance
 
 PF = 1e-12
 

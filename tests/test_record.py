@@ -1,4 +1,4 @@
-"""Tests of capsim.record: a recording of a small MuJoCo model reads back with rerun's reader."""
+"""Tests of capsim.loop.record: a recording of a small MuJoCo model reads back with rerun's reader."""
 
 from collections import defaultdict
 
@@ -9,7 +9,8 @@ import rerun.chunk as rc
 from matplotlib import colormaps
 from scipy.spatial.transform import Rotation
 
-from capsim.record import LABEL_NAMES, Recorder
+from capsim.constants import LABEL_NAMES
+from capsim.loop.record import Recorder
 
 XML = """
 <mujoco>

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim import robot, scene
+from capsim.world import robot, scene
 
 # The PR2 right-arm chain (PAPER.md): joint, origin offset from the parent, axis, limits.
 CHAIN = [
@@ -61,7 +61,7 @@ def _site_pose(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> np.ndar
 
 def test_arm_joints_follow_the_published_chain(arm):
     model, _ = arm
-    assert tuple(model.joint(i).name for i in range(model.njnt)) == scene.ARM_JOINTS
+    assert tuple(model.joint(i).name for i in range(model.njnt)) == robot.ARM_JOINTS
     for name, _, axis, limits in CHAIN:
         joint = model.joint(name)
         np.testing.assert_array_equal(joint.axis, np.eye(3)["xyz".index(axis)])
@@ -79,7 +79,7 @@ def test_tool_frame_forward_kinematics_matches_the_published_chain(arm):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         expected = _published_tool_frame(q)
-        actual = _site_pose(model, data, scene.TOOL_FRAME_SITE)
+        actual = _site_pose(model, data, robot.TOOL_FRAME_SITE)
         assert np.linalg.norm(actual[:3, 3] - expected[:3, 3]) < 1e-3
         relative = actual[:3, :3].T @ expected[:3, :3]
         assert np.arccos(np.clip(0.5 * (np.trace(relative) - 1.0), -1.0, 1.0)) < 0.01
@@ -90,7 +90,7 @@ def test_zero_pose_reaches_straight_ahead(arm):
     data.qpos[:] = 0.0
     mujoco.mj_kinematics(model, data)
     np.testing.assert_allclose(
-        data.site(scene.TOOL_FRAME_SITE).xpos, [-0.05 + 0.1 + 0.4 + 0.321 + 0.18, -0.188, 0.790675], atol=1e-9
+        data.site(robot.TOOL_FRAME_SITE).xpos, [-0.05 + 0.1 + 0.4 + 0.321 + 0.18, -0.188, 0.790675], atol=1e-9
     )
 
 
@@ -126,12 +126,12 @@ def test_actuators_are_compliant(arm):
     data.qvel[:] = 0.0
     data.ctrl[:] = q
     mujoco.mj_forward(model, data)
-    start = data.site(scene.TOOL_FRAME_SITE).xpos.copy()
+    start = data.site(robot.TOOL_FRAME_SITE).xpos.copy()
     palm = model.body("r_gripper_palm_link").id
     for _ in range(1500):
         data.xfrc_applied[palm, :3] = [0.0, 0.0, -5.0]
         mujoco.mj_step(model, data)
-    sag = start[2] - data.site(scene.TOOL_FRAME_SITE).xpos[2]
+    sag = start[2] - data.site(robot.TOOL_FRAME_SITE).xpos[2]
     assert 0.002 < sag < 0.2
 
 

@@ -6,7 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim import control, geometry, human, ik, scene
+from capsim.world import human, ik, scene
+from capsim import geometry
+from capsim.world import traversal
+from capsim.world import robot
 
 HEIGHTS = (0.01, 0.05)
 
@@ -19,8 +22,8 @@ def dressing() -> scene.Scene:
 def _targets(capsules: np.ndarray, pose: str, height: float, samples: int) -> np.ndarray:
     limb = human.pose_limb(pose)
     if pose.startswith("collection"):
-        return np.stack([scene.location_pose(capsules, loc, height) for loc in scene.LIMB_LOCATIONS[limb]])
-    return scene.traversal_poses(capsules, limb, height, samples)
+        return np.stack([traversal.location_pose(capsules, loc, height) for loc in traversal.LIMB_LOCATIONS[limb]])
+    return traversal.traversal_poses(capsules, limb, height, samples)
 
 
 def _arm_clearance(built: scene.Scene, q: np.ndarray) -> float:
@@ -74,7 +77,7 @@ def test_the_arm_reaches_along_the_limb_exhaustively(person, pose):
 
 
 def test_the_arm_starts_above_the_hand_centre(dressing):
-    start = scene.start_pose(dressing.limb_capsules_world(), "dressing", 0.05)
+    start = traversal.start_pose(dressing.limb_capsules_world(), "dressing", 0.05)
     position_error, rotation_error = geometry.pose_error(dressing.sensor_pose(), start)
     assert position_error < 0.002 and rotation_error < 0.02
     np.testing.assert_allclose(dressing.label(), [0.0, 0.05, 0.0, 0.0], atol=2e-3)
@@ -89,8 +92,8 @@ def test_the_arm_starts_above_the_hand_centre(dressing):
 def test_composition(dressing):
     model = dressing.model
     assert model.opt.timestep <= 0.002
-    assert dressing.arm_joint_names == scene.ARM_JOINTS
-    assert model.nu == len(scene.ARM_JOINTS)
+    assert dressing.arm_joint_names == robot.ARM_JOINTS
+    assert model.nu == len(robot.ARM_JOINTS)
     for name in scene.LIMB_GEOMS:
         assert model.body_mocapid[model.geom(name).bodyid[0]] >= 0
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, scene.SLEEVE_SITE) >= 0
@@ -99,7 +102,7 @@ def test_composition(dressing):
     assert mujoco.mj_name2id(bathing.model, mujoco.mjtObj.mjOBJ_BODY, "washcloth") >= 0
     assert mujoco.mj_name2id(bathing.model, mujoco.mjtObj.mjOBJ_SITE, scene.SLEEVE_SITE) == -1
     bare = scene.build_scene("training", "collection_arm")
-    assert bare.attachment is None and bare.model.nq == len(scene.ARM_JOINTS)
+    assert bare.attachment is None and bare.model.nq == len(robot.ARM_JOINTS)
 
 
 def test_limbs_collide_with_the_tool_but_not_with_each_other(dressing):
@@ -163,7 +166,7 @@ def test_placement_runs_the_traversal_along_the_heading():
         points = np.array(
             [
                 capsules[i, :3] + f * (capsules[i, 3:6] - capsules[i, :3])
-                for i, start, end in scene.TRAVERSALS[limb]
+                for i, start, end in traversal.TRAVERSALS[limb]
                 for f in (start, end)
             ]
         )
@@ -175,18 +178,18 @@ def test_placement_runs_the_traversal_along_the_heading():
 
 def test_surface_pose_follows_the_sensor_convention():
     capsule = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.04])
-    pose = scene.surface_pose(capsule, 0.5, 0.05, -1.0)
+    pose = traversal.surface_pose(capsule, 0.5, 0.05, -1.0)
     np.testing.assert_allclose(pose[:3, 3], [0.15, 0.0, 0.09])
     np.testing.assert_allclose(pose[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-12)
     tilted = np.array([0.0, 0.0, 0.0, 0.3, 0.0, -0.3, 0.04])
-    pose = scene.surface_pose(tilted, 0.0, 0.0, 1.0)
+    pose = traversal.surface_pose(tilted, 0.0, 0.0, 1.0)
     np.testing.assert_allclose(pose[:3, 0], [np.sqrt(0.5), 0.0, -np.sqrt(0.5)])
     np.testing.assert_allclose(pose[:3, 2], [np.sqrt(0.5), 0.0, np.sqrt(0.5)])
     assert np.linalg.det(pose[:3, :3]) == pytest.approx(1.0)
     # The arm's traversal runs hand -> wrist -> elbow -> shoulder and visits each joint twice,
     # aligned first with the distal then with the proximal segment.
     arm = np.array([capsule, [0.3, 0.0, 0.0, 0.6, 0.1, 0.0, 0.03], [0.6, 0.1, 0.0, 0.7, 0.1, 0.0, 0.02]])
-    path = scene.traversal_poses(arm, "arm", 0.05, 4)
+    path = traversal.traversal_poses(arm, "arm", 0.05, 4)
     assert path.shape == (12, 4, 4)
     np.testing.assert_allclose(path[0, :3, 3], [0.65, 0.1, 0.07], atol=1e-12)
     np.testing.assert_allclose(path[3, :3, 3], [0.6, 0.1, 0.07], atol=1e-12)
@@ -203,17 +206,17 @@ def test_traversal_pose_walks_the_traversal_by_distance():
             [0.6, 0.4, 0.0, 0.7, 0.4, 0.0, 0.02],
         ]
     )
-    assert scene.traversal_length(arm, "arm") == pytest.approx(0.05 + 0.5 + 0.3)
-    path = scene.traversal_poses(arm, "arm", 0.05, 2)
-    np.testing.assert_allclose(scene.traversal_pose(arm, "arm", 0.0, 0.05), path[0], atol=1e-12)
-    np.testing.assert_allclose(scene.traversal_pose(arm, "arm", 0.05, 0.05), path[1], atol=1e-12)
-    np.testing.assert_allclose(scene.traversal_pose(arm, "arm", 0.85, 0.05), path[-1], atol=1e-12)
-    np.testing.assert_allclose(scene.traversal_pose(arm, "arm", 2.0, 0.05), path[-1], atol=1e-12)
-    along_forearm = scene.traversal_pose(arm, "arm", 0.05 + 0.25, 0.05)
+    assert traversal.traversal_length(arm, "arm") == pytest.approx(0.05 + 0.5 + 0.3)
+    path = traversal.traversal_poses(arm, "arm", 0.05, 2)
+    np.testing.assert_allclose(traversal.traversal_pose(arm, "arm", 0.0, 0.05), path[0], atol=1e-12)
+    np.testing.assert_allclose(traversal.traversal_pose(arm, "arm", 0.05, 0.05), path[1], atol=1e-12)
+    np.testing.assert_allclose(traversal.traversal_pose(arm, "arm", 0.85, 0.05), path[-1], atol=1e-12)
+    np.testing.assert_allclose(traversal.traversal_pose(arm, "arm", 2.0, 0.05), path[-1], atol=1e-12)
+    along_forearm = traversal.traversal_pose(arm, "arm", 0.05 + 0.25, 0.05)
     np.testing.assert_allclose(along_forearm[:3, 3], [0.45, 0.2, 0.08], atol=1e-12)
     np.testing.assert_allclose(along_forearm[:3, 0], [-0.6, -0.8, 0.0], atol=1e-12)
     with pytest.raises(ValueError, match="distance"):
-        scene.traversal_pose(arm, "arm", float("nan"), 0.05)
+        traversal.traversal_pose(arm, "arm", float("nan"), 0.05)
 
 
 def test_ft_sensor_reads_the_push_on_the_tool_not_its_weight():
@@ -222,15 +225,15 @@ def test_ft_sensor_reads_the_push_on_the_tool_not_its_weight():
     np.testing.assert_allclose(built.ft_force(), 0.0, atol=0.02)
     np.testing.assert_allclose(built.ft_torque(), 0.0, atol=0.005)
     # 4 N up on the plate at the sensor origin reads +4 N along the world's z, in sensor axes.
-    body = built.model.site(scene.SENSOR_SITE).bodyid[0]
+    body = built.model.site(robot.SENSOR_SITE).bodyid[0]
     push = np.array([0.0, 0.0, 4.0])
     for _ in range(1000):
-        lever = built.data.site(scene.SENSOR_SITE).xpos - built.data.xipos[body]
+        lever = built.data.site(robot.SENSOR_SITE).xpos - built.data.xipos[body]
         built.data.xfrc_applied[body] = np.concatenate([push, np.cross(lever, push)])
         built.step()
     rotation = built.sensor_pose()[:3, :3]
     np.testing.assert_allclose(built.ft_force(), rotation.T @ push, atol=0.05)
-    lever = built.data.site(scene.SENSOR_SITE).xpos - built.data.site(scene.FT_SITE).xpos
+    lever = built.data.site(robot.SENSOR_SITE).xpos - built.data.site(robot.FT_SITE).xpos
     np.testing.assert_allclose(built.ft_torque(), rotation.T @ np.cross(lever, push), atol=0.01)
 
 
@@ -240,7 +243,7 @@ def test_ft_sensor_reads_the_push_on_the_tool_not_its_weight():
 def test_the_sleeve_ends_up_around_the_upper_arm():
     built = scene.build_scene("training", "dressing")
     assert not built.sleeve_encircles(0)
-    end = scene.traversal_poses(built.limb_capsules_world(), "arm", 0.05, 2)[-1]
+    end = traversal.traversal_poses(built.limb_capsules_world(), "arm", 0.05, 2)[-1]
     built.set_joint_positions(ik.solve_ik(built.model, end).q[built.arm_qpos_index])
     assert built.sleeve_encircles(0) and not built.sleeve_encircles(2)
     high = end.copy()
@@ -277,8 +280,8 @@ def test_bad_input_is_refused(dressing):
     with pytest.raises(ValueError, match="finite"):
         dressing.set_time(float("nan"))
     with pytest.raises(ValueError, match="vertical"):
-        scene.surface_pose(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.04]), 0.5, 0.05, 1.0)
+        traversal.surface_pose(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.04]), 0.5, 0.05, 1.0)
     with pytest.raises(ValueError, match="unknown location"):
-        scene.location_pose(dressing.limb_capsules_world(), "elbow", 0.05)
+        traversal.location_pose(dressing.limb_capsules_world(), "elbow", 0.05)
     with pytest.raises(ValueError, match="shape"):
-        scene.traversal_poses(np.zeros((3, 6)), "arm", 0.05)
+        traversal.traversal_poses(np.zeros((3, 6)), "arm", 0.05)

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from capsim import electrostatics, meshing
-from capsim.sensor import ELECTRODE_SIZE, Resolution, Sensor, electrode_centers
+from capsim.sensing import electrostatics, meshing
+from capsim.sensing.layout import ELECTRODE_SIZE, Resolution, electrode_centers
+from capsim.sensing.sensor import Sensor
 
 # A coarse mesh keeps these qualitative tests fast; accuracy is tested in test_fastpath.py
 # and measured by `python -m capsim.bench capacitance`.

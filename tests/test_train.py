@@ -1,4 +1,4 @@
-"""Tests of capsim.estimator and capsim.train on synthetic datasets (no simulator needed)."""
+"""Tests of capsim.learning.network and capsim.train on synthetic datasets (no simulator needed)."""
 
 import json
 import math
@@ -11,8 +11,9 @@ import pytest
 import torch
 from test_dataset import write_synthetic
 
-from capsim import dataset, train
-from capsim.estimator import HeightBaseline, Normalisation, load_estimator, make_network, Estimator
+from capsim.learning import dataset
+from capsim import train
+from capsim.learning.network import HeightBaseline, Normalisation, load_estimator, make_network, Estimator
 from capsim.train import TrainArgs, errors, main, run, split_by_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]

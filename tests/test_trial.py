@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from capsim import scene as scenes, trial
+from capsim.world import scene as scenes
+from capsim.loop import trial
 
 
 class _Stub:

@@ -1,4 +1,4 @@
-"""The washcloth: XML agrees with capsim.washcloth, static deflection, what the F/T sensor reads."""
+"""The washcloth: XML agrees with capsim.world.washcloth, static deflection, what the F/T sensor reads."""
 
 import re
 
@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim import control, scene, washcloth
+from capsim.world import control, scene, washcloth
+from capsim.world import traversal
 
 FACE_Z = -0.06
 """The electrode face (sensor site) in the tool's root frame (assets/sensor_tool.xml)."""
@@ -78,7 +79,7 @@ def test_the_elements_touch_only_the_limb_and_the_controller_lets_them():
     # Pressed onto the forearm, the F/T sensor feels what the cloth transmits. (The compliant arm
     # stops some 3 mm short of the 8 mm target under the cloth's push.)
     ctrl = control.Controller(built, monitor=control.ForceMonitor(50.0))
-    ctrl.set_target(scene.location_pose(built.limb_capsules_world(), "forearm", 0.008))
+    ctrl.set_target(traversal.location_pose(built.limb_capsules_world(), "forearm", 0.008))
     ctrl.step(3.0)
     cloth = washcloth.Washcloth(built.model)
     compression = cloth.compressions(built.data)
@@ -91,7 +92,7 @@ def test_the_elements_touch_only_the_limb_and_the_controller_lets_them():
 def test_the_skin_contacts_take_the_cloths_friction_and_solref():
     built = scene.build_scene("training", "collection_arm", attachment="washcloth")
     ctrl = control.Controller(built, monitor=control.ForceMonitor(50.0))
-    ctrl.set_target(scene.location_pose(built.limb_capsules_world(), "forearm", 0.008))
+    ctrl.set_target(traversal.location_pose(built.limb_capsules_world(), "forearm", 0.008))
     ctrl.step(1.0)
     elements = {built.model.geom(washcloth.element_name(i)).id for i in range(washcloth.ROWS * washcloth.COLUMNS)}
     contacts = [c for c in built.data.contact[: built.data.ncon] if {int(c.geom1), int(c.geom2)} & elements]

@@ -17,10 +17,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from capsim.envs import run_episode  # importing registers the environments
-from capsim.estimator import load_estimator
-from capsim.evaluate import SCENARIOS
-from capsim.policy import ContourPolicy, GroundTruth, Model
+from capsim.loop.envs import run_episode  # importing registers the environments
+from capsim.learning.network import load_estimator
+from capsim.loop.trial import SCENARIOS
+from capsim.loop.policy import ContourPolicy, GroundTruth, Model
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-from capsim.envs import run_episode  # importing registers the environments
+from capsim.loop.envs import run_episode  # importing registers the environments
 
 
 def main() -> None:

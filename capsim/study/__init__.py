@@ -1,0 +1,1 @@
+"""Many trials: the paper's evaluation with its report and figures (`evaluation`)."""

@@ -1,0 +1,477 @@
+"""Algorithm 2's study: the paper's trials of a task for several participants, estimators and
+seeds, summarised into results.json, results.md (beside the paper's numbers) and figures.
+
+`python -m capsim.evaluate` (`capsim.evaluate`) is the command over `Args` and `evaluate`; its
+docstring describes the options and the outputs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from capsim import cli, fileio, resources
+from capsim.world import human, washcloth
+from capsim.constants import N_CHANNELS, WINDOW
+from capsim.errors import ConfigurationError
+from capsim.learning.network import load_estimator
+from capsim.loop.faults import Fault, FaultError, parse_faults
+from capsim.loop.follow import SensorModel
+from capsim.loop.policy import (
+    GroundTruth,
+    HeightOnly,
+    LoopOptions,
+    Model,
+    OpenLoop,
+    PoseEstimator,
+)
+from capsim.world.powder import MIN_PRESSURE
+from capsim.processes import die_with_parent, ordered_results, stop_workers
+from capsim.sensing.readout import ReadoutConfig
+from capsim.world.robot import DEFAULT_GAINS
+from capsim.world.scene import SLEEVE_RADIUS
+from capsim.sensing.sensor import Sensor
+from capsim.loop.trial import SCENARIOS, TASKS, World, check_sensor, run_trial
+
+__all__ = ["ESTIMATORS", "PAPER", "PROG", "Args", "evaluate", "make_estimator", "one_thread", "parser", "report", "summarise"]
+
+PROG = "python -m capsim.evaluate"
+DESCRIPTION = ("Algorithm 2 closed loop: the paper's dressing or bathing trials, the table beside the paper's "
+               "numbers in OUT/results.md. The default, the paper's 4 participants x 2 trials per scenario, takes "
+               "about 2-4 minutes for dressing (24 trials) on one core; --participants 1 --trials 1 about 15-30 s.")
+
+ESTIMATORS = ("model", "baseline", "ground-truth", "open-loop")
+BASELINES = ("baseline", "open-loop")
+MAX_TRIALS = 1000
+"""Upper bound of --trials (per participant): the paper runs 2, and 1000 x 4 participants x 3
+scenarios is days of one core; checked before anything is written."""
+MAX_WORKERS = 256
+"""Upper bound of --workers."""
+
+PAPER = {
+    "dressing-static": {"successes": 8, "trials": 8, "note": "4-6 cm from the arm surface"},
+    "dressing-vertical": {"successes": 8, "trials": 8, "mean_height_cm": 4.9},
+    "dressing-lateral": {"successes": 8, "trials": 8, "mean_abs_py_cm": 2.6},
+    "bathing-leg": {"successes": 6, "trials": 8, "note": "mean force < 6 N, continuous contact"},
+    "bathing-arm": {"successes": 7, "trials": 8, "note": "mean force < 6 N, continuous contact"},
+}
+"""The paper's numbers (Sec. IV)."""
+
+
+# Many trials --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Args:
+    """Arguments of `python -m capsim.evaluate`."""
+
+    task: str
+    """dressing (static, vertical, lateral) or bathing (leg, arm)."""
+    scenarios: tuple[str, ...] = ()
+    """Scenarios to run, by name or as comma lists (default: all of the task's)."""
+    participants: int = 4
+    """How many of the evaluation participants (capsim.world.human.EVALUATION_PARTICIPANTS), 1-4."""
+    trials: int = 2
+    """Seeded trials per participant."""
+    model: Path | None = None
+    """Estimator checkpoint; default the shipped one for the task's sensor cover (assets/)."""
+    out: Path | None = None
+    """Output folder; default runs/evaluate-<task>."""
+    record: bool = False
+    """Write one rerun recording (.rrd) per trial."""
+    workers: int = 1
+    """Processes running trials at once; results do not depend on it."""
+    estimator: str = "model"
+    """model, baseline (height only), ground-truth or open-loop."""
+    baselines: bool = False
+    """Also run the height-only baseline and the open-loop line for the same table."""
+    seed: int = 0
+    """Seed of the motions and the readout noise (non-negative)."""
+    motion_period: float = human.MOTION_PERIOD
+    """Period (s) of the scripted arm motion's main sinusoid (`capsim.world.human.MOTION_PERIOD`)."""
+    drift_pin: float = ReadoutConfig().drift_std_counts
+    """Standard deviation (counts) of each pin's own readout drift."""
+    drift_gain: float = ReadoutConfig().gain_drift_std
+    """Standard deviation (fraction of the reading) of the drift common to all pins."""
+    sleeve_radius: float = SLEEVE_RADIUS
+    """Radius (m) of the gown sleeve's opening."""
+    cloth_modulus: float = washcloth.COMPRESSIVE_MODULUS
+    """Compressive modulus (Pa) of the bathing washcloth."""
+    cloth_thickness: float = washcloth.THICKNESS
+    """Uncompressed thickness (m) of the bathing washcloth."""
+    wipe_pressure: float = MIN_PRESSURE
+    """Mean cloth pressure (Pa) that wipes powder off (bathing success)."""
+    arm_gains: str = DEFAULT_GAINS
+    """Gain set of the arm's joint PIDs (capsim.world.robot.ARM_GAINS): lab, lab-low, pr2 or soft-pd."""
+    loop_off: tuple[str, ...] = ()
+    """Loop options switched off for an ablation (`capsim.loop.policy.LOOP_OPTIONS`)."""
+    fault: tuple[str, ...] = ()
+    """Faults injected into every trial, NAME[:key=value,...] (repeatable; `capsim.loop.faults`): dropout, stuck,
+    saturate, emi, drift-step, jerk."""
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ConfigurationError(f"unknown task {self.task!r}; expected one of {', '.join(TASKS)}")
+        scenarios = tuple(n for s in self.scenarios for n in s.split(",") if n) or TASKS[self.task]
+        unknown = [s for s in scenarios if s not in TASKS[self.task]]
+        if unknown:
+            raise ConfigurationError(
+                f"unknown {self.task} scenario {unknown[0]!r}; expected one of {', '.join(TASKS[self.task])}"
+            )
+        object.__setattr__(self, "scenarios", tuple(s for s in TASKS[self.task] if s in scenarios))
+        for name, low, high in (("participants", 1, len(human.EVALUATION_PARTICIPANTS)), ("trials", 1, MAX_TRIALS),
+                                ("workers", 1, MAX_WORKERS), ("seed", 0, 2**63 - 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low or value > high:
+                raise ConfigurationError(f"--{name} must be an integer {low}-{high}, got {value!r}")
+        try:
+            object.__setattr__(self, "fault", tuple(f.describe() for f in parse_faults(self.fault)))
+        except FaultError as error:
+            raise ConfigurationError(f"--fault: {error}") from None
+        if self.estimator not in ESTIMATORS:
+            raise ConfigurationError(f"unknown estimator {self.estimator!r}; expected one of {', '.join(ESTIMATORS)}")
+        try:
+            self.world
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        if self.out is None:
+            object.__setattr__(self, "out", Path("runs") / f"evaluate-{self.task}")
+        object.__setattr__(self, "out", Path(self.out))
+
+    @property
+    def faults(self) -> tuple[Fault, ...]:
+        """The faults to inject, parsed."""
+        return parse_faults(self.fault)
+
+    @property
+    def world(self) -> World:
+        """The world the trials run in."""
+        readout = ReadoutConfig(drift_std_counts=self.drift_pin, gain_drift_std=self.drift_gain)
+        return World(motion_period_s=self.motion_period, readout=readout, sleeve_radius_m=self.sleeve_radius,
+                     loop=LoopOptions.without(*self.loop_off), cloth_modulus_pa=self.cloth_modulus,
+                     cloth_thickness_m=self.cloth_thickness, wipe_pressure_pa=self.wipe_pressure,
+                     arm_gains=self.arm_gains)
+
+    @property
+    def cover(self) -> str:
+        """The sensor cover of the task."""
+        return SCENARIOS[self.scenarios[0]].cover
+
+    @property
+    def model_path(self) -> Path:
+        """The checkpoint to load."""
+        return Path(self.model) if self.model is not None else resources.model_file(self.cover)
+
+    @property
+    def estimators(self) -> tuple[str, ...]:
+        """The main estimator and, with --baselines, the baselines."""
+        extra = tuple(b for b in BASELINES if b != self.estimator) if self.baselines else ()
+        return (self.estimator, *extra)
+
+
+def make_estimator(name: str, args: Args) -> PoseEstimator:
+    """An estimator by name; model and baseline load --model (ConfigurationError if unusable)."""
+    if name == "ground-truth":
+        return GroundTruth()
+    if name == "open-loop":
+        return OpenLoop(SCENARIOS[args.scenarios[0]].desired)
+    try:
+        checkpoint = load_estimator(args.model_path, expect_window=WINDOW, expect_channels=N_CHANNELS,
+                                    expect_sensor={"cover": args.cover})
+    except (FileNotFoundError, ValueError) as error:
+        raise ConfigurationError(str(error).splitlines()[0]) from None
+    return Model(checkpoint) if name == "model" else HeightOnly(checkpoint.baseline)
+
+
+def _job(job: dict) -> dict:
+    args: Args = job["args"]
+    sensor = job["sensor"] if job["sensor"] is not None else Sensor(cover=args.cover)
+    return run_trial(SCENARIOS[job["scenario"]], job["participant"], job["trial"],
+                     make_estimator(job["estimator"], args), sensor=sensor, seed=args.seed, record=job["record"],
+                     world=args.world, faults=args.faults)
+
+
+def _init_worker() -> None:
+    """A pool worker: one torch thread, and it ends with its parent (`capsim.processes`)."""
+    die_with_parent()
+    one_thread()
+
+
+def one_thread() -> None:
+    """One torch thread: a trial estimates one window at a time, which more threads only slow down."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def evaluate(args: Args, *, sensor: SensorModel | None = None, progress: bool = True) -> dict:
+    """Run every trial of every estimator, write the outputs to args.out and return results.json's dict.
+
+    `sensor` replaces the task's `Sensor(cover=...)` (a stand-in for tests); with workers > 1 it
+    must be picklable.
+    """
+    check_sensor(Sensor(cover=args.cover) if sensor is None else sensor)
+    for name in args.estimators:
+        make_estimator(name, args)
+    _prepare_out(args)
+    jobs = [
+        dict(args=args, sensor=sensor, estimator=estimator, scenario=scenario, participant=participant, trial=trial,
+             record=(args.out / "recordings" / f"{scenario}_{estimator}_{participant}_trial{trial}.rrd")
+             if args.record else None)
+        for estimator in args.estimators
+        for scenario in args.scenarios
+        for participant in human.EVALUATION_PARTICIPANTS[: args.participants]
+        for trial in range(args.trials)
+    ]
+    started = time.perf_counter()
+    bar = tqdm(total=len(jobs), unit="trial", desc=f"evaluate {args.task}", disable=not progress)
+    try:
+        if args.workers == 1:
+            trials = []
+            for job in jobs:
+                trials.append(_job(job))
+                bar.update()
+        else:
+            pool = ProcessPoolExecutor(min(args.workers, len(jobs)), initializer=_init_worker)
+            try:
+                trials = []
+                for result in ordered_results([pool.submit(_job, job) for job in jobs]):
+                    trials.append(result)
+                    bar.update()
+            except BaseException:  # interrupted or failed: the workers go now, not after their trials
+                stop_workers(pool)
+                raise
+            pool.shutdown()
+    finally:
+        bar.close()
+    wall = time.perf_counter() - started
+    timings = {"wall_time_s": wall, "trials": [
+        {key: t["metrics"][key] for key in ("scenario", "estimator", "participant", "trial")} | {"wall_s": t["metrics"].pop("wall_s")}
+        for t in trials]}
+
+    tables = {name: summarise([t for t in trials if t["metrics"]["estimator"] == name], args.scenarios)
+              for name in args.estimators}
+    results = {
+        "scenarios": tables[args.estimator],
+        "estimator": args.estimator,
+        "config": {**{k: v for k, v in asdict(args).items() if k not in ("out", "model")},
+                   "model": str(args.model or Path("assets") / resources.DEFAULT_MODELS[args.cover])
+                   if {"model", "baseline"} & set(args.estimators) else None,
+                   "participant_names": list(human.EVALUATION_PARTICIPANTS[: args.participants])},
+    }
+    if len(args.estimators) > 1:
+        results["baselines"] = {name: {"scenarios": tables[name]} for name in args.estimators[1:]}
+    try:
+        fileio.atomic_write_json(args.out / "results.json", _clean(results))
+        fileio.atomic_write_json(args.out / "trials.json", _clean([t["metrics"] for t in trials]))
+        fileio.atomic_write_json(args.out / "timings.json", _clean(timings))
+        fileio.atomic_write_text(args.out / "results.md", report(results, args))
+        draw_figures([t for t in trials if t["metrics"]["estimator"] == args.estimator], args.out)
+    except OSError as error:
+        raise ConfigurationError(f"cannot write the results into --out {args.out}: {error.strerror or error}") from None
+    return results
+
+
+def _prepare_out(args: Args) -> None:
+    """Create --out (and recordings/), removing the temporary files an interrupted run left there
+    (`capsim.fileio.remove_temporary_files`); a
+    file in its place or a folder that cannot be written is a ConfigurationError."""
+    out = args.out
+    if out.exists() and not out.is_dir():
+        raise ConfigurationError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if args.record:
+            (out / "recordings").mkdir(exist_ok=True)
+        fileio.remove_temporary_files(out)
+        probe = out / f".write-test-{os.getpid()}.tmp"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise ConfigurationError(f"cannot write into --out {out}: {error.strerror or error}") from None
+
+
+def _clean(value):
+    """JSON-safe: NaN and infinity become null."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def summarise(trials: list[dict], names: Sequence[str]) -> dict:
+    """Per scenario: trials, successes and the means of the trial metrics (module docstring)."""
+    out = {}
+    for name in names:
+        rows = [t for t in trials if t["metrics"]["scenario"] == name]
+        metrics = [t["metrics"] for t in rows]
+
+        def mean(key: str) -> float:
+            values = np.array([m[key] for m in metrics if key in m], dtype=float)
+            return float(np.nanmean(values)) if np.isfinite(values).any() else math.nan
+
+        distances = np.concatenate([t["series"]["distance_m"] for t in rows]) if rows else np.zeros(0)
+        summary = {
+            "trials": len(rows),
+            "successes": sum(m["success"] for m in metrics),
+            "force_stops": sum(m["force_stop"] for m in metrics),
+            "std_distance_cm": 100 * float(distances.std()) if len(distances) else math.nan,
+            "max_force_n": max((m["max_force_n"] for m in metrics), default=math.nan),
+            "peak_force_n": max((m["peak_force_n"] for m in metrics), default=math.nan),
+            "faults_detected": sum(m["fault_detected"] for m in metrics),
+        }
+        for key in ("mean_distance_cm", "mean_height_cm", "mean_abs_py_cm", "mean_abs_true_py_cm", "mean_force_n",
+                    "mae_p_y_cm", "mae_p_z_cm", "mae_theta_y_deg", "mae_theta_z_deg", "duration_s", "progress_cm",
+                    "detection_latency_s"):
+            summary[key] = mean(key)
+        if SCENARIOS[name].task == "dressing":
+            summary["snags"] = sum(m.get("snagged", False) for m in metrics)
+            summary["slipped"] = sum(m.get("slipped", False) for m in metrics)
+        else:
+            summary["powder_remaining"] = mean("powder_remaining")
+            summary["powder_fraction_removed"] = mean("powder_fraction_removed")
+            for curve in ("powder_removed_at_pa", "powder_centre_removed_at_pa"):
+                summary[curve] = {key: float(np.mean([m[curve][key] for m in metrics]))
+                                  for key in (metrics[0][curve] if metrics else ())}
+        out[name] = summary
+    return out
+
+
+def _cell(value, digits: int = 1) -> str:
+    return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}f}"
+
+
+def report(results: dict, args: Args) -> str:
+    """results.md: the simulated table beside the paper's numbers."""
+    lines = [
+        f"# capsim evaluate {args.task}",
+        "",
+        f"{args.participants} participant(s) x {args.trials} trial(s) per scenario, seed {args.seed}; "
+        f"estimators: {', '.join(args.estimators)}. Paper: Erickson et al., ICORR 2019, Sec. IV "
+        "(8 trials per scenario).",
+        "",
+        "| scenario | estimator | success | paper | distance cm (mean +- std) | height cm | mean abs p_y est cm "
+        "| force N mean / max | force stops | paper notes |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    tables = {results["estimator"]: results["scenarios"],
+              **{k: v["scenarios"] for k, v in results.get("baselines", {}).items()}}
+    for name in args.scenarios:
+        paper = PAPER[name]
+        notes = ", ".join([f"height {paper['mean_height_cm']} cm" if "mean_height_cm" in paper else "",
+                           f"mean abs p_y {paper['mean_abs_py_cm']} cm" if "mean_abs_py_cm" in paper else "",
+                           paper.get("note", "")]).strip(", ")
+        for estimator, table in tables.items():
+            row = table[name]
+            lines.append(
+                f"| {name} | {estimator} | {row['successes']}/{row['trials']} | {paper['successes']}/{paper['trials']} "
+                f"| {_cell(row['mean_distance_cm'])} +- {_cell(row['std_distance_cm'])} "
+                f"| {_cell(row['mean_height_cm'])} "
+                f"| {_cell(row['mean_abs_py_cm'])} | {_cell(row['mean_force_n'])} / {_cell(row['max_force_n'])} "
+                f"| {row['force_stops']} | {notes} |"
+            )
+    lines += [
+        "",
+        "Estimation error during the trials (mean absolute error against the scene's label):",
+        "",
+        "| scenario | estimator | p_y cm | p_z cm | theta_y deg | theta_z deg |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in args.scenarios:
+        for estimator, table in tables.items():
+            row = table[name]
+            lines.append(f"| {name} | {estimator} | {_cell(row['mae_p_y_cm'], 2)} | {_cell(row['mae_p_z_cm'], 2)} "
+                         f"| {_cell(row['mae_theta_y_deg'])} | {_cell(row['mae_theta_z_deg'])} |")
+    lines += ["", "Figures (for the scenarios run): distance.png, tracking.png (dressing with motion), force.png "
+              "(bathing). Every trial: trials.json.", ""]
+    return "\n".join(lines)
+
+
+# Figures ------------------------------------------------------------------------------------
+
+
+def _save(figure, path: Path) -> None:
+    fileio.atomic_write_with(path, lambda handle: figure.savefig(handle, format="png", dpi=120))
+
+
+def draw_figures(trials: list[dict], out: Path) -> None:
+    """The paper's figures for the scenarios run: distance.png (distance to the limb surface along the
+    traverse, mean +- 1 std over trials), tracking.png (vertical and lateral tracking of one trial) and
+    force.png (force over the wipe)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(t["metrics"]["scenario"] for t in trials))
+    if not names:
+        return
+    bins = np.arange(0.0, 0.80, 0.01)
+    figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.2), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        curves = []
+        for t in (t for t in trials if t["metrics"]["scenario"] == name):
+            where = np.digitize(t["series"]["progress_m"], bins)
+            distance = np.array(t["series"]["distance_m"])
+            curves.append([distance[where == k].mean() if np.any(where == k) else np.nan for k in range(1, len(bins))])
+        curves = 100 * np.array(curves)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # bins no trial reached
+            mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+        x = 100 * bins[1:]
+        ax.plot(x, mean, color="C0")
+        ax.fill_between(x, mean - std, mean + std, color="C0", alpha=0.3)
+        ax.set(title=name, xlabel="distance along the traverse (cm)", ylabel="distance to the limb surface (cm)")
+    figure.tight_layout()
+    _save(figure, out / "distance.png")
+    plt.close(figure)
+
+    panels = [(n, k) for n, k in (("dressing-vertical", 1), ("dressing-lateral", 0)) if n in names]
+    if panels:
+        figure, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.2), squeeze=False)
+        for ax, (name, k) in zip(axes[0], panels):
+            series = next(t for t in trials if t["metrics"]["scenario"] == name)["series"]
+            t = np.array(series["tick_time_s"])
+            position = np.array(series["tick_sensor_position_m"])
+            if k == 1:  # vertical: world z
+                effector, what = position[:, 2], "vertical position"
+            else:  # lateral: along the sensor's horizontal y axis at the start
+                side = np.array(series["tick_sensor_y_axis"])[0] * [1.0, 1.0, 0.0]
+                effector, what = position @ (side / np.linalg.norm(side)), "lateral position"
+            effector = 100 * (effector - effector[0])
+            ax.plot(t, effector, label="end effector (kinematics)", color="C0")
+            ax.plot(t, effector - 100 * np.array(series["estimate"])[:, k], label="arm (estimated)", color="C1")
+            ax.plot(t, effector - 100 * np.array(series["truth"])[:, k], label="arm (true)", color="k", ls="--")
+            ax.set(title=f"{name}: {what}", xlabel="time (s)", ylabel="cm (from the start)")
+            ax.legend(fontsize=7)
+        figure.tight_layout()
+        _save(figure, out / "tracking.png")
+        plt.close(figure)
+
+    wiped = [n for n in names if SCENARIOS[n].task == "bathing"]
+    if wiped:
+        figure, axes = plt.subplots(1, len(wiped), figsize=(5 * len(wiped), 3.2), squeeze=False)
+        for ax, name in zip(axes[0], wiped):
+            for t in (t for t in trials if t["metrics"]["scenario"] == name):
+                ax.plot(100 * np.array(t["series"]["progress_m"]), t["series"]["force_n"], lw=0.8, alpha=0.7)
+            ax.set(title=name, xlabel="distance along the traverse (cm)", ylabel="force (N)")
+        figure.tight_layout()
+        _save(figure, out / "force.png")
+        plt.close(figure)
+
+
+def parser() -> cli.Parser:
+    """The command line of `python -m capsim.evaluate`, built from `Args`."""
+    return cli.build_parser(Args, PROG, DESCRIPTION, positional=("task",))
