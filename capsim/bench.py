@@ -19,9 +19,9 @@ from typing import Literal
 import numpy as np
 import torch
 
-from capsim.sensing import electrostatics, limb_poses, meshing
 from capsim import fileio, resources
 from capsim.cli import run_command
+from capsim.sensing import electrostatics, limb_poses, meshing
 from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
 from capsim.sensing.layout import Resolution
 from capsim.sensing.sensor import Sensor

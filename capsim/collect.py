@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capsim.learning import dataset
-from capsim.sensing.fastpath import surrogate as fastpath
 from capsim import fileio
-from capsim.world import human, scene as scenes
 from capsim.cli import run_command
+from capsim.constants import CONTROL_PERIOD, TARGET_HIGH, TARGET_LOW
+from capsim.errors import ConfigurationError
+from capsim.learning import dataset
 from capsim.learning.collection import (
     COVERS,
     LIFT_CLEARANCE,
@@ -41,20 +41,18 @@ from capsim.learning.collection import (
     ROTATION_SPEED,
     SENSOR_BATCH,
     SENSOR_CLEARANCE,
-    TARGET_HIGH,
-    TARGET_LOW,
     TRANSLATION_SPEED,
     CollectionError,
     collect_location,
     stats_path,
     stored_iterations,
 )
-from capsim.constants import CONTROL_PERIOD
-from capsim.errors import ConfigurationError
 from capsim.processes import die_with_parent, stop_workers
+from capsim.sensing.fastpath import surrogate as fastpath
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
-from capsim.world import traversal
+from capsim.world import human, traversal
+from capsim.world import scene as scenes
 
 __all__ = ["Args", "collect", "main"]
 

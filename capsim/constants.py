@@ -6,7 +6,10 @@ This module imports nothing from capsim; every other module may import it.
 
 from __future__ import annotations
 
-__all__ = ["CONTROL_PERIOD", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "WINDOW"]
+import numpy as np
+
+__all__ = ["CONTROL_PERIOD", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "TARGET_HIGH",
+           "TARGET_LOW", "WINDOW"]
 
 N_ELECTRODES = 6
 """Electrodes of the paper's sensor (row-major, `capsim.sensing.layout`)."""
@@ -21,3 +24,10 @@ CONTROL_PERIOD = 0.1
 LABEL_NAMES = ("p_y", "p_z", "theta_y", "theta_z")
 """The label y of a sensor pose relative to a limb (`capsim.geometry.label_pose`)."""
 LABEL_UNITS = ("m", "m", "rad", "rad")
+TARGET_LOW = np.array([-0.10, 0.0, -np.pi / 8, -np.pi / 8])
+TARGET_HIGH = np.array([0.10, 0.15, np.pi / 8, np.pi / 8])
+"""Corners of S, the training range of Algorithm 1: the labels (p_y, p_z, theta_y, theta_z) [m, m,
+rad, rad] relative to a location's y = 0 that the collection draws its targets from; the policy
+clamps its targets to it and the sensor-fault monitor flags estimates far outside it."""
+TARGET_LOW.setflags(write=False)
+TARGET_HIGH.setflags(write=False)

@@ -28,17 +28,22 @@ from typing import Literal
 
 import numpy as np
 
-from capsim.sensing.fastpath import surrogate as fastpath
-from capsim.sensing import limb_poses
 from capsim.cli import run_command
-from capsim.errors import ConfigurationError
-from capsim.sensing.sensor import Sensor
-from capsim.sensing.circuit import measure
 from capsim.constants import N_ELECTRODES
-from capsim.sensing.fastpath.poses import (
-    PF, PoseSet, generate, geometry_sensor, load_poses, tolerance,
-)
+from capsim.errors import ConfigurationError
+from capsim.sensing import limb_poses
+from capsim.sensing.circuit import measure
 from capsim.sensing.fastpath import features
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing.fastpath.poses import (
+    PF,
+    PoseSet,
+    generate,
+    geometry_sensor,
+    load_poses,
+    tolerance,
+)
+from capsim.sensing.sensor import Sensor
 
 WEIGHT_DECAY = 1e-3
 READINGS_WEIGHT = 0.3

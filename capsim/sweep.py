@@ -245,8 +245,8 @@ def load_spec(path: Path) -> Spec:
 def run_cell(task: str, params: dict, out: str) -> dict:
     """Run one cell as `python -m capsim.evaluate` would: {"scenarios": ..., "wall_s": ...} on
     success, {"error": LINE} when evaluate fails (its last stderr line, or the exception)."""
-    from capsim.study import evaluation
     from capsim.cli import run_command
+    from capsim.study import evaluation
 
     def run(args: evaluation.Args) -> None:
         evaluation.evaluate(args, progress=False)

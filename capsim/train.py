@@ -29,11 +29,17 @@ import torch
 from tqdm import tqdm
 
 from capsim import __version__, fileio
-from capsim.learning import dataset as datasets
 from capsim.cli import run_command
 from capsim.constants import LABEL_NAMES
+from capsim.learning import dataset as datasets
 from capsim.learning.dataset import Dataset, Windows, same_free_space
-from capsim.learning.network import CENTRE_ELECTRODES, Estimator, HeightBaseline, Normalisation, make_network
+from capsim.learning.network import (
+    CENTRE_ELECTRODES,
+    Estimator,
+    HeightBaseline,
+    Normalisation,
+    make_network,
+)
 
 __all__ = ["Augmentation", "TrainArgs", "errors", "evaluate", "fit", "gather", "main", "make_optimiser",
            "progress_path", "run", "split_by_trajectory", "train_step"]

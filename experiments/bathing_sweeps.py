@@ -29,11 +29,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-from capsim.world import human, powder, robot, washcloth  # noqa: E402
 from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
+
 from capsim.loop.policy import BATHING_TARGET  # noqa: E402
 from capsim.loop.trial import SCENARIOS  # noqa: E402
+from capsim.world import human, powder, robot, washcloth  # noqa: E402
 
 SWEEPS = {
     "bathing_cloth_thickness": ("cloth_thickness", "cloth thickness (mm)", 1e3),

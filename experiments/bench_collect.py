@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import collect, fileio
-from capsim.world import control, human, scene as scenes
+from capsim import collect, constants, fileio
 from capsim.constants import CONTROL_PERIOD
-from capsim.sensing.sensor import Sensor
 from capsim.learning import collection
-from capsim.world import traversal
+from capsim.sensing.sensor import Sensor
+from capsim.world import control, human, traversal
+from capsim.world import scene as scenes
 
 OUT = Path(__file__).parent / "results" / "bench_collect.json"
 FULL_ITERATIONS = 500
@@ -53,7 +53,7 @@ def per_sample_costs(cover: str, samples: int = 2048, ik_steps: int = 200) -> di
     capsules = scene.limb_capsules_world()
     site = collection.Site("forearm", traversal.location_pose(capsules, "forearm", 0.0), capsules)
     index = traversal.COLLECTION_LOCATIONS["forearm"][0]
-    y = site.lift(np.random.default_rng(0).uniform(collection.TARGET_LOW, collection.TARGET_HIGH, (samples, 4)))
+    y = site.lift(np.random.default_rng(0).uniform(constants.TARGET_LOW, constants.TARGET_HIGH, (samples, 4)))
     poses = site.sensor_pose(y)
     start = time.perf_counter()
     for pose in poses:

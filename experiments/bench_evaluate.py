@@ -48,16 +48,20 @@ import mujoco
 import numpy as np
 import torch
 
-from capsim.world import control, human, scene as scenes
-from capsim import fileio
+from capsim import errors, fileio
+from capsim.constants import CONTROL_PERIOD, WINDOW
+from capsim.learning.network import (
+    Estimator,
+    HeightBaseline,
+    Normalisation,
+    make_network,
+)
+from capsim.loop import trial
 from capsim.loop.follow import ADVANCE_SPEED
 from capsim.loop.trial import World, trial_seed
-from capsim.learning.network import Estimator, HeightBaseline, Normalisation, make_network
-from capsim.constants import CONTROL_PERIOD, WINDOW
 from capsim.sensing.sensor import Sensor
-from capsim import errors
-from capsim.loop import trial
-from capsim.world import traversal
+from capsim.world import control, human, traversal
+from capsim.world import scene as scenes
 
 TARGET_RATIO = 2.0
 """Issue 15: a trial's wall time at most twice that of its physics alone."""

@@ -22,10 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim.world import human, scene
+from capsim.world import human, robot, scene, traversal
 from capsim.world.control import Controller, ForceMonitor
-from capsim.world import robot
-from capsim.world import traversal
 
 SAMPLE_PERIOD = 0.01  # s, 100 Hz sensor
 TRAVEL_SPEED = 0.02  # m/s along the limb

@@ -18,9 +18,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 
 from capsim.world import human  # noqa: E402
-from sweep_reports import arguments, load_sweeps, write_report  # noqa: E402
 
 SWEEPS = {
     "dressing_speed_ground_truth": ("motion_period", "arm motion's main period (s)", "ground truth"),

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim.learning import dataset
 from capsim import fileio
+from capsim.learning import dataset
 from capsim.learning.network import load_estimator
 from capsim.train import VALIDATION, errors, split_by_trajectory
 

@@ -32,10 +32,10 @@ from capsim import fileio, resources  # noqa: E402
 from capsim.learning.network import load_estimator  # noqa: E402
 from capsim.loop.faults import FAULT_NAMES, parse_fault  # noqa: E402
 from capsim.loop.policy import GroundTruth, Model  # noqa: E402
-from capsim.processes import die_with_parent, ordered_results  # noqa: E402
-from capsim.world.robot import ARM_GAINS, DEFAULT_GAINS  # noqa: E402
-from capsim.sensing.sensor import Sensor  # noqa: E402
 from capsim.loop.trial import SCENARIOS, World, run_trial  # noqa: E402
+from capsim.processes import die_with_parent, ordered_results  # noqa: E402
+from capsim.sensing.sensor import Sensor  # noqa: E402
+from capsim.world.robot import ARM_GAINS, DEFAULT_GAINS  # noqa: E402
 
 PARTICIPANT, TRIAL, SEED = "participant1", 0, 0
 KEYS = ("success", "stop", "max_force_n", "peak_force_n", "fault_detected", "detection_check", "detection_latency_s",

@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capsim.sensing import ceiling
 from capsim import fileio, geometry
-from capsim.world import human
+from capsim.sensing import ceiling
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
+from capsim.world import human
 
 COVERS = ("gown", "wet_cloth")
 BANDS_CM = ((0, 2), (2, 4), (4, 6), (6, 8), (8, 10), (10, 15))

@@ -24,10 +24,10 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-from capsim.loop.trial import SCENARIOS  # noqa: E402
 from fault_table import arguments, run_cells  # noqa: E402
 from sweep_reports import write_report  # noqa: E402
+
+from capsim.loop.trial import SCENARIOS  # noqa: E402
 
 SIZE = 0.06
 DURATIONS = (0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8)

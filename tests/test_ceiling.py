@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from capsim.sensing import ceiling
 from capsim import geometry
-from capsim.world import human
-from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing import ceiling
 from capsim.sensing.layout import electrode_centers
+from capsim.sensing.readout import ReadoutConfig
+from capsim.world import human
 
 
 def test_crb_of_a_decoupled_linear_model_is_noise_over_gain():

@@ -16,19 +16,25 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from capsim import collect
-from capsim.learning import dataset
-from capsim.world import human, scene as scenes
-from capsim.sensing import limb_poses
-from capsim.learning.collection import CommandPath, LIFT_CLEARANCE, ROTATION_SPEED, Site, TARGET_HIGH, TARGET_LOW, TRANSLATION_SPEED, draw_iteration
-from capsim.collect import Args, collect as run_collection
+from capsim import collect, constants
+from capsim.collect import Args
+from capsim.collect import collect as run_collection
+from capsim.constants import TARGET_HIGH, TARGET_LOW
 from capsim.errors import ConfigurationError
-from capsim.sensing.layout import plate_clearance
+from capsim.learning import collection, dataset
+from capsim.learning.collection import (
+    LIFT_CLEARANCE,
+    ROTATION_SPEED,
+    TRANSLATION_SPEED,
+    CommandPath,
+    Site,
+    draw_iteration,
+)
+from capsim.sensing import limb_poses
+from capsim.sensing.layout import electrode_centers, plate_clearance
 from capsim.sensing.readout import ReadoutConfig, Teensy
-from capsim.sensing.layout import electrode_centers
-from capsim.learning import collection
-from capsim.world import traversal
-from capsim import constants
+from capsim.world import human, traversal
+from capsim.world import scene as scenes
 
 LOCATIONS = ("forearm", "ankle")
 TINY = dict(iterations=3, seed=7, locations=LOCATIONS, chunk=2)

@@ -6,9 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim.world import control, ik, robot, scene
 from capsim import geometry
-from capsim.world import traversal
+from capsim.world import control, ik, robot, scene, traversal
 
 
 @pytest.fixture

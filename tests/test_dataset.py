@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from capsim.learning import dataset
 from capsim.constants import WINDOW
+from capsim.learning import dataset
 from capsim.learning.dataset import load, stored_ranges, write_meta, write_part
 
 FREE_SPACE = 500.0

@@ -8,17 +8,22 @@ import pytest
 import torch
 
 from capsim import evaluate, resources
-from capsim.sensing.fastpath import surrogate as fastpath
-from capsim.world import scene as scenes
-from capsim.sensing.meshing import capsule_sdf
-from capsim.world.powder import BURIED_DEPTH, SPACING, THRESHOLDS, Powder
+from capsim.learning.network import (
+    Estimator,
+    HeightBaseline,
+    Normalisation,
+    make_network,
+)
+from capsim.loop import trial
 from capsim.loop.policy import GroundTruth
-from capsim.learning.network import Estimator, HeightBaseline, Normalisation, make_network
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing.meshing import capsule_sdf
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
-from capsim.loop import trial
 from capsim.study import evaluation
+from capsim.world import scene as scenes
 from capsim.world import traversal
+from capsim.world.powder import BURIED_DEPTH, SPACING, THRESHOLDS, Powder
 
 STATIC = trial.SCENARIOS["dressing-static"]
 

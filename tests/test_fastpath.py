@@ -1,19 +1,18 @@
 """The fast path: its building blocks and its agreement with the reference solver."""
 
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from capsim.sensing.fastpath import surrogate as fastpath
-from capsim.sensing import layout, limb_poses, reference
-from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
 from capsim.fastpath_fit import mirror
+from capsim.sensing import layout, limb_poses, reference
+from capsim.sensing.fastpath import features
+from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
 from capsim.sensing.layout import Resolution
 from capsim.sensing.sensor import Sensor
-from capsim.sensing.fastpath import features
 
 VALIDATION = Path(__file__).resolve().parent.parent / "experiments" / "data"
 

@@ -5,7 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from capsim.loop.faults import FULL_SCALE, Fault, FaultError, Jerk, SensorFaults, parse_fault, parse_faults
+from capsim.loop.faults import (
+    FULL_SCALE,
+    Fault,
+    FaultError,
+    Jerk,
+    SensorFaults,
+    parse_fault,
+    parse_faults,
+)
 
 
 def test_parse_defaults_and_parameters():

@@ -3,12 +3,11 @@
 import numpy as np
 import pytest
 
-from capsim.loop import follow, policy as policies
-from capsim import geometry
-from capsim.world import human, scene
+from capsim import constants, geometry
+from capsim.loop import follow
+from capsim.loop import policy as policies
 from capsim.sensing.sensor import Sensor
-from capsim.world import traversal
-from capsim import constants
+from capsim.world import human, scene, traversal
 
 
 def test_a_step_moves_the_label_by_the_action():

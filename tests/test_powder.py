@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from capsim.world import powder as powders
-from capsim.world import scene, washcloth
-from capsim.world import traversal
+from capsim.world import scene, traversal, washcloth
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim.world import human, ik, scene
 from capsim import geometry
-from capsim.world import traversal
-from capsim.world import robot
+from capsim.world import human, ik, robot, scene, traversal
 
 HEIGHTS = (0.01, 0.05)
 

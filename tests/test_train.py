@@ -11,9 +11,15 @@ import pytest
 import torch
 from test_dataset import write_synthetic
 
-from capsim.learning import dataset
 from capsim import train
-from capsim.learning.network import HeightBaseline, Normalisation, load_estimator, make_network, Estimator
+from capsim.learning import dataset
+from capsim.learning.network import (
+    Estimator,
+    HeightBaseline,
+    Normalisation,
+    load_estimator,
+    make_network,
+)
 from capsim.train import TrainArgs, errors, main, run, split_by_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]

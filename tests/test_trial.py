@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from capsim.world import scene as scenes
 from capsim.loop import trial
+from capsim.world import scene as scenes
 
 
 class _Stub:

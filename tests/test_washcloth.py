@@ -6,8 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from capsim.world import control, scene, washcloth
-from capsim.world import traversal
+from capsim.world import control, scene, traversal, washcloth
 
 FACE_Z = -0.06
 """The electrode face (sensor site) in the tool's root frame (assets/sensor_tool.xml)."""

@@ -76,19 +76,18 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim.learning import dataset
-from capsim import fileio
-from capsim.world import human, scene as scenes
-from capsim.sensing import limb_poses
-from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ
-from capsim.world.control import Controller
+from capsim import constants, fileio
+from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ, TARGET_HIGH, TARGET_LOW
 from capsim.geometry import label_pose, pose_error
-from capsim.world.ik import solve_ik
+from capsim.learning import dataset
+from capsim.sensing import limb_poses
+from capsim.sensing.layout import plate_clearance
 from capsim.sensing.readout import ReadoutConfig, Teensy
 from capsim.sensing.sensor import Sensor
-from capsim.sensing.layout import plate_clearance
-from capsim.world import traversal
-from capsim import constants
+from capsim.world import human, traversal
+from capsim.world import scene as scenes
+from capsim.world.control import Controller
+from capsim.world.ik import solve_ik
 
 __all__ = [
     "COVERS",
@@ -98,8 +97,6 @@ __all__ = [
     "ROTATION_SPEED",
     "SENSOR_BATCH",
     "SENSOR_CLEARANCE",
-    "TARGET_HIGH",
-    "TARGET_LOW",
     "TRANSLATION_SPEED",
     "CollectionError",
     "CommandPath",
@@ -115,9 +112,6 @@ LOCATIONS: tuple[str, ...] = traversal.LIMB_LOCATIONS["arm"] + traversal.LIMB_LO
 POSES = {"arm": "collection_arm", "leg": "collection_leg"}
 COVERS = ("gown", "wet_cloth")
 
-TARGET_LOW = np.array([-0.10, 0.0, -np.pi / 8, -np.pi / 8])
-TARGET_HIGH = np.array([0.10, 0.15, np.pi / 8, np.pi / 8])
-"""Corners of S: (p_y, p_z, theta_y, theta_z) [m, m, rad, rad] relative to the location's y = 0."""
 TRANSLATION_SPEED = (0.03, 0.10)
 """Range of the translation speed [m/s]."""
 ROTATION_SPEED = (np.pi / 20, np.pi / 8)

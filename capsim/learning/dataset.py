@@ -39,7 +39,13 @@ from pathlib import Path
 import numpy as np
 
 from capsim import __version__, fileio
-from capsim.constants import LABEL_NAMES, LABEL_UNITS, N_CHANNELS, SAMPLE_RATE_HZ, WINDOW
+from capsim.constants import (
+    LABEL_NAMES,
+    LABEL_UNITS,
+    N_CHANNELS,
+    SAMPLE_RATE_HZ,
+    WINDOW,
+)
 
 __all__ = [
     "FORMAT",

@@ -60,14 +60,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from capsim.world import human, scene as scenes
 from capsim import register_envs
 from capsim.constants import WINDOW
 from capsim.loop.faults import parse_faults
-from capsim.loop.trial import SCENARIOS, Sleeve, check_sensor
 from capsim.loop.follow import Follower, SensorModel
-from capsim.world.powder import Powder
+from capsim.loop.trial import SCENARIOS, Sleeve, check_sensor
 from capsim.sensing.sensor import Sensor
+from capsim.world import human
+from capsim.world import scene as scenes
+from capsim.world.powder import Powder
 
 __all__ = ["ACTION_LIMIT", "FORCE_STOP_PENALTY", "ContourEnv", "run_episode"]
 

@@ -61,17 +61,17 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from capsim.world import scene as scenes
-from capsim.learning.collection import clamped
 from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ, WINDOW
-from capsim.world.control import Controller, ForceMonitor
-from capsim.loop.faults import Fault, Jerk, SensorFaults
 from capsim.geometry import capsules_in_frame, label_pose
+from capsim.learning.collection import clamped
+from capsim.loop.faults import Fault, Jerk, SensorFaults
 from capsim.loop.monitor import Detection, SensorMonitor
 from capsim.loop.policy import LoopOptions
 from capsim.sensing.readout import ReadoutConfig, Teensy
-from capsim.world.robot import JointGains
+from capsim.world import scene as scenes
 from capsim.world import traversal
+from capsim.world.control import Controller, ForceMonitor
+from capsim.world.robot import JointGains
 
 __all__ = [
     "ADVANCE_SPEED",

@@ -40,8 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
-from capsim.learning.collection import TARGET_HIGH, TARGET_LOW
-from capsim.constants import N_CHANNELS
+from capsim.constants import N_CHANNELS, TARGET_HIGH, TARGET_LOW
 
 __all__ = ["CHECKS", "Detection", "MonitorConfig", "SensorMonitor"]
 

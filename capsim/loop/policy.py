@@ -37,8 +37,13 @@ from typing import Protocol
 
 import numpy as np
 
-from capsim.learning.collection import TARGET_HIGH, TARGET_LOW
-from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ, WINDOW
+from capsim.constants import (
+    CONTROL_PERIOD,
+    SAMPLE_RATE_HZ,
+    TARGET_HIGH,
+    TARGET_LOW,
+    WINDOW,
+)
 from capsim.learning.network import Estimator, HeightBaseline
 
 __all__ = [

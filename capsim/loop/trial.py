@@ -51,12 +51,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from capsim.world import human, powder as powders, robot, scene as scenes, washcloth
 from capsim.constants import WINDOW
 from capsim.errors import ConfigurationError
+from capsim.geometry import limb_distance
 from capsim.loop.faults import Fault, parse_faults
 from capsim.loop.follow import MAX_LEAD, Follower, SensorModel
-from capsim.geometry import limb_distance
 from capsim.loop.monitor import SensorMonitor
 from capsim.loop.policy import (
     BATHING_TARGET,
@@ -68,9 +67,11 @@ from capsim.loop.policy import (
     LoopOptions,
     PoseEstimator,
 )
-from capsim.world.powder import Powder
 from capsim.sensing.readout import ReadoutConfig
-from capsim.world import traversal
+from capsim.world import human, robot, traversal, washcloth
+from capsim.world import powder as powders
+from capsim.world import scene as scenes
+from capsim.world.powder import Powder
 
 __all__ = ["SCENARIOS", "TASKS", "Scenario", "Sleeve", "World", "check_sensor", "run_trial", "sleeve_slack", "surface_distance",
            "trial_seed"]

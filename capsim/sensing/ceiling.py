@@ -26,9 +26,9 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from capsim import geometry
+from capsim.sensing.layout import plate_clearance
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
-from capsim.sensing.layout import plate_clearance
 
 __all__ = [
     "DEFAULT_READOUT",

@@ -17,8 +17,8 @@ import numpy as np
 import trimesh
 
 from capsim import geometry
-from capsim.sensing import meshing
 from capsim.constants import N_ELECTRODES
+from capsim.sensing import meshing
 
 __all__ = [
     "COVERS", "Cover", "ELECTRODE_SIZE", "N_ELECTRODES", "PITCH_X", "PITCH_Y", "PLATE_SIZE", "Resolution",

@@ -18,8 +18,8 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
-from capsim.sensing.electrostatics import GAUSS_BARY
 from capsim.geometry import capsule_distance
+from capsim.sensing.electrostatics import GAUSS_BARY
 
 SizeField = Callable[[np.ndarray], np.ndarray]
 """Maps points (N, 3) to the largest panel edge length wanted there (N,), metres."""

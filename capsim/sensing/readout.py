@@ -33,7 +33,6 @@ from scipy.signal import lfilter
 
 from capsim.constants import N_CHANNELS, SAMPLE_RATE_HZ
 
-
 # Independent random streams, one per process, so that a batch of frames draws exactly the
 # numbers that the same frames read one at a time draw.
 _NOISE, _DRIFT, _ARRIVALS, _DURATIONS, _EMI, _GAIN = range(6)

@@ -8,12 +8,13 @@ limb-induced increase then converges to 0.2-0.3 % at the default resolution inst
 from __future__ import annotations
 
 from functools import lru_cache
+
 import numpy as np
 
-from capsim.sensing import electrostatics, layout, meshing
 from capsim import geometry
-from capsim.sensing.circuit import Network
 from capsim.constants import N_ELECTRODES
+from capsim.sensing import electrostatics, layout, meshing
+from capsim.sensing.circuit import Network
 
 __all__ = ["reference_network"]
 

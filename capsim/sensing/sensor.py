@@ -48,12 +48,20 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.constants import N_ELECTRODES
 from capsim.sensing import layout, reference
 from capsim.sensing.circuit import MODES, Mode, Network, measure
-from capsim.constants import N_ELECTRODES
+from capsim.sensing.fastpath import surrogate as fastpath
 from capsim.sensing.layout import (
-    COVERS, ELECTRODE_SIZE, PITCH_X, PITCH_Y, PLATE_SIZE, Cover, Resolution, electrode_centers, plate_clearance,
+    COVERS,
+    ELECTRODE_SIZE,
+    PITCH_X,
+    PITCH_Y,
+    PLATE_SIZE,
+    Cover,
+    Resolution,
+    electrode_centers,
+    plate_clearance,
 )
 
 __all__ = [

@@ -20,7 +20,6 @@ import numpy as np
 from tqdm import tqdm
 
 from capsim import cli, fileio, resources
-from capsim.world import human, washcloth
 from capsim.constants import N_CHANNELS, WINDOW
 from capsim.errors import ConfigurationError
 from capsim.learning.network import load_estimator
@@ -34,13 +33,14 @@ from capsim.loop.policy import (
     OpenLoop,
     PoseEstimator,
 )
-from capsim.world.powder import MIN_PRESSURE
+from capsim.loop.trial import SCENARIOS, TASKS, World, check_sensor, run_trial
 from capsim.processes import die_with_parent, ordered_results, stop_workers
 from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.sensor import Sensor
+from capsim.world import human, washcloth
+from capsim.world.powder import MIN_PRESSURE
 from capsim.world.robot import DEFAULT_GAINS
 from capsim.world.scene import SLEEVE_RADIUS
-from capsim.sensing.sensor import Sensor
-from capsim.loop.trial import SCENARIOS, TASKS, World, check_sensor, run_trial
 
 __all__ = ["ESTIMATORS", "PAPER", "PROG", "Args", "evaluate", "make_estimator", "one_thread", "parser", "report", "summarise"]
 

@@ -19,7 +19,15 @@ import numpy as np
 
 from capsim.geometry import check_pose
 from capsim.world.ik import SOLVER
-from capsim.world.robot import ARM_GAINS, ARM_JOINTS, DEFAULT_GAINS, FT_SITE, JOINT_VELOCITY_LIMITS, SENSOR_SITE, JointGains
+from capsim.world.robot import (
+    ARM_GAINS,
+    ARM_JOINTS,
+    DEFAULT_GAINS,
+    FT_SITE,
+    JOINT_VELOCITY_LIMITS,
+    SENSOR_SITE,
+    JointGains,
+)
 
 __all__ = ["COLLISION_GAIN", "RETREAT_FORCE", "RETREAT_SPEED", "YIELD_FORCE", "Controller", "ForceMonitor"]
 

@@ -9,7 +9,14 @@ import mujoco
 import numpy as np
 
 from capsim.geometry import check_pose, pose_error
-from capsim.world.robot import IK_SEEDS, JOINT_VELOCITY_LIMITS, REST_POSTURE, SENSOR_SITE, arm_qpos_index, site_pose
+from capsim.world.robot import (
+    IK_SEEDS,
+    JOINT_VELOCITY_LIMITS,
+    REST_POSTURE,
+    SENSOR_SITE,
+    arm_qpos_index,
+    site_pose,
+)
 
 __all__ = ["IKResult", "MAX_IK_STEP", "SOLVER", "solve_ik"]
 

@@ -51,10 +51,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from capsim.world import scene as scenes
-from capsim.world import washcloth
 from capsim.sensing.meshing import closest_on_segments
-from capsim.world import traversal
+from capsim.world import scene as scenes
+from capsim.world import traversal, washcloth
 
 __all__ = ["BAND_HALF_WIDTH", "BURIED_DEPTH", "CENTRE_HALF_WIDTH", "MIN_PRESSURE", "SEGMENTS", "SPACING", "THRESHOLDS", "WIPE_DISTANCE",
            "Powder"]

@@ -32,13 +32,21 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from capsim.world import human
 from capsim import resources
 from capsim.geometry import capsules_to_parent
+from capsim.world import human
 from capsim.world.ik import solve_ik
-from capsim.world.robot import ARM_JOINTS, FT_SITE, SENSOR_SITE, TOOL_FRAME_SITE, arm_qpos_index
+from capsim.world.robot import (
+    ARM_JOINTS,
+    FT_SITE,
+    SENSOR_SITE,
+    TOOL_FRAME_SITE,
+    arm_qpos_index,
+)
 from capsim.world.traversal import (
-    axis_points, start_pose, travel_direction,
+    axis_points,
+    start_pose,
+    travel_direction,
 )
 
 ARM_XML = resources.asset("pr2_right_arm.xml")

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from capsim.world import human
 from capsim.geometry import check_capsules
+from capsim.world import human
 
 __all__ = [
     "COLLECTION_LOCATIONS", "LIMB_LOCATIONS", "TRAVERSALS", "axis_points", "location_pose", "start_pose",

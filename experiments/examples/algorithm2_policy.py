@@ -17,10 +17,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from capsim.loop.envs import run_episode  # importing registers the environments
 from capsim.learning.network import load_estimator
-from capsim.loop.trial import SCENARIOS
+from capsim.loop.envs import run_episode  # importing registers the environments
 from capsim.loop.policy import ContourPolicy, GroundTruth, Model
+from capsim.loop.trial import SCENARIOS
 
 
 def main() -> None:

@@ -15,8 +15,8 @@ from functools import lru_cache, reduce
 
 import numpy as np
 
-from capsim.sensing import layout
 from capsim.geometry import capsule_distance_grid
+from capsim.sensing import layout
 from capsim.sensing.meshing import graded_nodes
 
 __all__ = ["CLOTH_RANGE", "cloth_features", "features", "probe_points"]

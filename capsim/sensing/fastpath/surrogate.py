@@ -34,13 +34,12 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from capsim.sensing import layout
 from capsim import resources
+from capsim.geometry import capsule_distance
+from capsim.sensing import layout
 from capsim.sensing.circuit import circuit_loading, loaded_readings, measure
 from capsim.sensing.fastpath.ensemble import Ensemble
 from capsim.sensing.fastpath.features import features
-from capsim.geometry import capsule_distance
-
 
 ASINH_SCALE = 1e-15
 """Farads; targets are asinh(value / scale): relative above ~1 fF, absolute below."""
