@@ -4,15 +4,23 @@ Importing capsim registers its gymnasium environments (`capsim/Dressing-v0`,
 `capsim/Bathing-v0`, defined in `capsim.loop.envs`) without importing gymnasium or the simulator:
 at once if gymnasium is already imported, else as soon as it is. The same registration is the
 `gymnasium.envs` entry point in pyproject.toml, for the gymnasium versions that load plugins.
+
+The library reports through `logging` under the "capsim" logger (e.g. a force stop, as a
+warning from `capsim.world.control`) and prints nothing: the logger has a `NullHandler`, so its
+records reach the terminal only where the application configures logging
+(`logging.basicConfig()`, or a handler on "capsim").
 """
 
 from __future__ import annotations
 
 import importlib.abc
 import importlib.machinery
+import logging
 import sys
 
 __version__ = "0.1.0"
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 ENVIRONMENTS = {"capsim/Dressing-v0": "dressing", "capsim/Bathing-v0": "bathing"}
 """Gymnasium environment ids and their task (`capsim.loop.envs.ContourEnv`)."""

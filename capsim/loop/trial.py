@@ -10,34 +10,17 @@ bathing-leg        bathing_leg  static     thigh -> ankle, knee bent 30 deg; the
 bathing-arm        bathing_arm  static     hand -> shoulder, elbow 90 deg, forearm 60 deg down
 ================== ============ ========== ======================================================
 
-Dressing: y_desired = (0, 5 cm, 0, 0), 10 N force stop, the paper's gains (the motion gains with
-human motion); the gown sensor model. Bathing: y_desired = (0, 1 cm, 0, 0), 20 N, the static
-gains; the wet-cloth sensor model; the trial starts with the sensor 1 cm above the skin and the
-washcloth laid on it (`Washcloth.rest_on_limb`); the anti-windup band does not bound how far the
-target presses into the limb (`Scenario.press_limit`, `capsim.loop.follow`).
-
-The world (`World`): the human motion's period and amplitude (`capsim.world.human.Motion`), the
-Teensy readout (`capsim.sensing.readout.ReadoutConfig`: noise, per-pin and common drift), the gown
-sleeve's opening, the washcloth's modulus and thickness (`capsim.world.washcloth`), the wipe
-threshold (`capsim.world.powder`), the gain set of the arm's joint PIDs (`capsim.world.robot.ARM_GAINS`)
-and what the loop adds to the paper's law
-(`capsim.loop.policy.LoopOptions`). Each default states its source where it is defined; sweeps vary
-them.
-
-Success, measured:
-- Dressing: the sensor reaches the top of the shoulder (end of the traversal) with the sleeve
-  around the upper arm (`Scene.sleeve_encircles(0)`), without a force stop and without the
-  sleeve failing on the way (`Sleeve`).
-- Bathing: all visible powder wiped (`capsim.world.powder`, at `World.wipe_pressure_pa`) without a
-  force stop; every trial also reports the fraction each of `capsim.world.powder.THRESHOLDS` would have
-  removed (`powder_removed_at_pa`), and the same for the particles within 1 cm of the top line
-  (`powder_centre_removed_at_pa`, `capsim.world.powder.CENTRE_HALF_WIDTH`).
+Each scenario names its task (`capsim.loop.task`: dressing or bathing), which sets the cover,
+y_desired, the force stop, the retreat, the press limit, the start height, the per-episode setup,
+the per-tick watch, the success rule and the task's own metrics; the scenario adds the limb pose,
+the motion and the paper's gains (the motion gains with human motion). The world's parameters
+are `capsim.loop.task.World`.
 
 Metrics per trial, over the traverse (after the first window): the sensor origin's distance to
 the limb surface measured as the paper did (to the segments wrist-elbow-shoulder or
 hip-knee-ankle, minus their radius; 100 Hz); its true height p_z above the limb (10 Hz); mean
 |p_y| of the estimate and of the truth; the F/T force magnitude (mean, max); the estimation
-error (MAE per output, 10 Hz); force stops.
+error (MAE per output, 10 Hz); force stops. And the task's metrics (`capsim.loop.task`).
 """
 
 from __future__ import annotations
@@ -45,155 +28,57 @@ from __future__ import annotations
 import math
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from capsim.constants import WINDOW
 from capsim.errors import ConfigurationError
 from capsim.geometry import limb_distance
+from capsim.learning.estimators import PoseEstimator
 from capsim.loop.faults import Fault, parse_faults
-from capsim.loop.follow import MAX_LEAD, Follower, SensorModel
-from capsim.loop.monitor import SensorMonitor
-from capsim.loop.policy import (
-    BATHING_TARGET,
-    DRESSING_TARGET,
-    MOTION_GAINS,
-    STATIC_GAINS,
-    ContourPolicy,
-    Gains,
-    LoopOptions,
-    PoseEstimator,
-)
-from capsim.sensing.readout import ReadoutConfig
-from capsim.world import human, robot, traversal, washcloth
-from capsim.world import powder as powders
-from capsim.world import scene as scenes
-from capsim.world.powder import Powder
+from capsim.loop.follow import Follower, SensorModel
+from capsim.loop.policy import MOTION_GAINS, STATIC_GAINS, ContourPolicy, Gains
+from capsim.loop.task import BATHING, DRESSING, Episode, Task, World
+from capsim.world import human, traversal
 
-__all__ = ["SCENARIOS", "TASKS", "Scenario", "Sleeve", "World", "check_sensor", "run_trial", "sleeve_slack", "surface_distance",
-           "trial_seed"]
+__all__ = ["SCENARIOS", "TASKS", "Scenario", "check_sensor", "run_trial", "surface_distance", "trial_seed"]
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One of the paper's trial settings."""
+    """One of the paper's trial settings: a task in a limb pose with a scripted motion."""
 
     name: str
     """Scenario name (results.json key)."""
+    task: Task
+    """The task (`capsim.loop.task.DRESSING` or `BATHING`)."""
     pose: str
     """Limb pose (capsim.world.human.POSES)."""
     motion: str
     """Scripted motion kind (capsim.world.human.MOTION_KINDS)."""
 
     @property
-    def task(self) -> str:
-        """dressing or bathing."""
-        return "dressing" if self.pose == "dressing" else "bathing"
-
-    @property
-    def cover(self) -> str:
-        """Sensor cover: the gown for dressing, the wet cloth for bathing."""
-        return "gown" if self.task == "dressing" else "wet_cloth"
-
-    @property
-    def desired(self) -> np.ndarray:
-        """y_desired."""
-        return DRESSING_TARGET if self.task == "dressing" else BATHING_TARGET
-
-    @property
     def gains(self) -> Gains:
         """The paper's PD gains (the motion gains when the limb moves)."""
         return STATIC_GAINS if self.motion == "static" else MOTION_GAINS
-
-    @property
-    def force_threshold(self) -> float:
-        """Force stop (N)."""
-        return 10.0 if self.task == "dressing" else 20.0
-
-    @property
-    def retreat(self) -> float:
-        """How far (m) the sensor backs off along its normal on a detected sensor fault: dressing
-        lifts the sleeve 5 cm further from the arm (doubling the clearance; the sleeve stays
-        where it is on the arm); bathing lifts the cloth 2 cm off the skin, releasing its
-        pressure, and holds there."""
-        return 0.05 if self.task == "dressing" else 0.02
-
-    @property
-    def press_limit(self) -> float:
-        """How far (m) the target may lead the measured pose into the limb (`capsim.loop.follow`):
-        the anti-windup band's 1 cm for dressing, unbounded for bathing, whose contact force is
-        that lead through the compliant arm (bounded by the yield and the force stop)."""
-        return MAX_LEAD if self.task == "dressing" else math.inf
-
-    @property
-    def start_height(self) -> float:
-        """Sensor height (m) above the limb at the start."""
-        return 0.05 if self.task == "dressing" else 0.01
 
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
-        Scenario("dressing-static", "dressing", "static"),
-        Scenario("dressing-vertical", "dressing", "vertical"),
-        Scenario("dressing-lateral", "dressing", "lateral"),
-        Scenario("bathing-leg", "bathing_leg", "static"),
-        Scenario("bathing-arm", "bathing_arm", "static"),
+        Scenario("dressing-static", DRESSING, "dressing", "static"),
+        Scenario("dressing-vertical", DRESSING, "dressing", "vertical"),
+        Scenario("dressing-lateral", DRESSING, "dressing", "lateral"),
+        Scenario("bathing-leg", BATHING, "bathing_leg", "static"),
+        Scenario("bathing-arm", BATHING, "bathing_arm", "static"),
     )
 }
-TASKS = {
-    "dressing": ("dressing-static", "dressing-vertical", "dressing-lateral"),
-    "bathing": ("bathing-leg", "bathing-arm"),
+TASKS: dict[str, tuple[str, ...]] = {
+    task.name: tuple(name for name, s in SCENARIOS.items() if s.task is task) for task in (DRESSING, BATHING)
 }
-
-
-@dataclass(frozen=True)
-class World:
-    """The simulated world's parameters that are not the paper's method (module docstring)."""
-
-    motion_period_s: float = human.MOTION_PERIOD
-    """Period (s) of the scripted arm motion's main sinusoid (`capsim.world.human.MOTION_PERIOD`)."""
-    motion_amplitude_m: float = human.MOTION_AMPLITUDE
-    """Largest displacement (m) of the hand in the motion scenarios (the paper's 20 cm)."""
-    readout: ReadoutConfig = field(default_factory=ReadoutConfig)
-    """The Teensy model (noise, drifts, EMI)."""
-    sleeve_radius_m: float = scenes.SLEEVE_RADIUS
-    """Radius (m) of the gown sleeve's opening: its perimeter is the loop the limb must fit through."""
-    loop: LoopOptions = field(default_factory=LoopOptions)
-    """What the closed loop adds to the paper's PD law."""
-    cloth_modulus_pa: float = washcloth.COMPRESSIVE_MODULUS
-    """Compressive modulus (Pa) of the bathing washcloth (`capsim.world.washcloth`)."""
-    cloth_thickness_m: float = washcloth.THICKNESS
-    """Uncompressed thickness (m) of the bathing washcloth (`capsim.world.washcloth`)."""
-    wipe_pressure_pa: float = powders.MIN_PRESSURE
-    """Mean cloth pressure (Pa) that wipes powder off (`capsim.world.powder`)."""
-    arm_gains: str = robot.DEFAULT_GAINS
-    """Name of the arm's joint PID gain set (`capsim.world.robot.ARM_GAINS`)."""
-
-    def __post_init__(self) -> None:
-        if self.arm_gains not in robot.ARM_GAINS:
-            raise ValueError(f"unknown arm_gains {self.arm_gains!r}; expected one of {', '.join(robot.ARM_GAINS)}")
-        for name in ("motion_period_s", "sleeve_radius_m", "cloth_modulus_pa", "cloth_thickness_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if not (math.isfinite(self.motion_amplitude_m) and self.motion_amplitude_m >= 0):
-            raise ValueError(f"motion_amplitude_m must be a non-negative number, got {self.motion_amplitude_m!r}")
-        if not (math.isfinite(self.wipe_pressure_pa) and self.wipe_pressure_pa >= 0):
-            raise ValueError(f"wipe_pressure_pa must be a non-negative number, got {self.wipe_pressure_pa!r}")
-        if self.cloth_thickness_m > washcloth.MAX_THICKNESS:
-            raise ValueError(f"cloth_thickness_m must be at most {washcloth.MAX_THICKNESS} m, got {self.cloth_thickness_m!r}")
-
-    def configure_washcloth(self, scene: scenes.Scene) -> None:
-        """Give a bathing scene's washcloth this world's modulus and thickness (the compiled model
-        is left as built where they are the defaults) and lay it on the skin (`Washcloth.rest_on_limb`)."""
-        cloth = washcloth.Washcloth(scene.model, scene.limb_geom_names)
-        if (self.cloth_modulus_pa, self.cloth_thickness_m) != (washcloth.COMPRESSIVE_MODULUS, washcloth.THICKNESS):
-            cloth.configure(modulus=self.cloth_modulus_pa, thickness=self.cloth_thickness_m)
-        cloth.rest_on_limb(scene.data)
+"""The scenario names of each task, by task name."""
 
 
 def trial_seed(seed: int, scenario: str, participant: str, trial: int) -> int:
@@ -206,66 +91,6 @@ def surface_distance(points: np.ndarray, capsules: np.ndarray) -> np.ndarray:
     """Distance (N,) from points (N, 3) to the surface of the first two capsules (N, >=2, 7):
     segments wrist-elbow-shoulder (arm) or hip-knee-ankle (leg), minus their radius."""
     return limb_distance(points[:, None], capsules[:, :2])[:, 0]
-
-
-def sleeve_slack(scene: scenes.Scene, radius: float, samples: int = 48) -> float | None:
-    """Perimeter (m) the sleeve's opening has to spare around the limb where it is now; None when
-    no part of the limb crosses the opening's plane.
-
-    The opening is fabric of fixed perimeter 2 pi `radius` (woven cloth barely stretches), held
-    by the robot at its top (the point of the ring nearest the tool). It can take any shape, so
-    it passes over the limb as long as a loop of that perimeter from the grip point can enclose
-    the limb's cross-section in the opening's plane: the shortest such loop is the perimeter of
-    the convex hull of the grip point and the cross-section. The cross-section of each capsule is
-    the union of the discs its spheres cut from the plane, sampled along its axis.
-    """
-    opening = scene.site_pose(scenes.SLEEVE_SITE)
-    centre, normal, axes = opening[:3, 3], opening[:3, 0], opening[:3, 1:3]
-    grip = centre + radius * opening[:3, 2]
-    t = np.linspace(0.0, 1.0, samples)[:, None]
-    angles = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
-    circle = np.column_stack([np.cos(angles), np.sin(angles)])
-    points = [(grip - centre) @ axes]
-    for capsule in scene.limb_capsules_world():
-        spheres = capsule[:3] + t * (capsule[3:6] - capsule[:3])
-        depth = (spheres - centre) @ normal
-        cut = np.abs(depth) < capsule[6]
-        if not cut.any():
-            continue
-        discs = np.sqrt(capsule[6] ** 2 - depth[cut] ** 2)
-        middles = (spheres[cut] - centre) @ axes
-        points.append((middles[:, None, :] + discs[:, None, None] * circle).reshape(-1, 2))
-    if len(points) == 1:
-        return None
-    return 2.0 * math.pi * radius - float(ConvexHull(np.vstack(points)).area)
-
-
-class Sleeve:
-    """Watches the gown sleeve over a trial (`sleeve_slack`): it snags where the limb's
-    cross-section no longer fits through its opening, and slips off where, once the limb has
-    entered it, no part of the limb crosses the opening any more."""
-
-    def __init__(self, radius: float = scenes.SLEEVE_RADIUS) -> None:
-        self.radius = float(radius)
-        self.slack = math.inf
-        """Smallest spare perimeter so far (m)."""
-        self.entered = False
-        """Whether the limb has entered the opening."""
-        self.failure: str | None = None
-        """None, "snag" or "slipped off"."""
-
-    def update(self, scene: scenes.Scene) -> str | None:
-        """Check the sleeve where it is now; returns the failure, if any, so far."""
-        slack = sleeve_slack(scene, self.radius)
-        inside = slack is not None
-        self.entered |= inside
-        if inside:
-            self.slack = min(self.slack, slack)
-        if self.failure is None and inside and slack < 0.0:
-            self.failure = "snag"
-        elif self.failure is None and self.entered and not inside:
-            self.failure = "slipped off"
-        return self.failure
 
 
 def check_sensor(sensor: SensorModel) -> None:
@@ -289,9 +114,12 @@ def run_trial(
     record: Path | None = None,
     world: World | None = None,
     faults: tuple[Fault | str, ...] = (),
+    time_limit: float | None = None,
 ) -> dict:
     """Run one trial in `world` (default `World()`) with `faults` injected (`capsim.loop.faults`);
-    returns its metrics (SI and the paper's cm) and its time series.
+    returns its metrics (SI and the paper's cm) and its time series. The episode is the task's
+    (`Task.episode`, seeded by `trial_seed`); `time_limit` (s) of the traverse defaults to the
+    follower's (twice the nominal traverse).
 
     The sensor-fault monitor (`capsim.loop.monitor`) always runs, calibrated on the sensor's free-space
     counts, the readout's noise and, for a trained estimator, its training normalisation. Fault
@@ -300,24 +128,14 @@ def run_trial(
     first injection; negative where the monitor tripped before it), `fault_action` (what the robot
     did: "stopped advancing, backed off N cm and held", "force stop, compliant retreat" or "none") and `events` (text log)."""
     world = World() if world is None else world
-    faults = parse_faults(faults)
+    task = scenario.task
     rng_seed = trial_seed(seed, scenario.name, participant, trial)
-    motion = None if scenario.motion == "static" else human.Motion(
-        scenario.motion, amplitude=world.motion_amplitude_m, period=world.motion_period_s, seed=rng_seed)
-    scene = scenes.build_scene(participant, scenario.pose, motion=motion, start_height=scenario.start_height)
-    if scenario.task == "bathing":
-        world.configure_washcloth(scene)
-    normalisation = getattr(getattr(estimator, "estimator", None), "normalisation", None)
-    free_space = np.asarray(sensor.capacitance(np.zeros((0, 7))), dtype=float) * world.readout.counts_per_farad
-    monitor = SensorMonitor(free_space, np.asarray(world.readout.noise_std_counts),
-                            None if normalisation is None else (normalisation.input_mean, normalisation.input_std))
-    follower = Follower(scene, sensor, force_threshold=scenario.force_threshold, seed=rng_seed,
-                        readout=world.readout, options=world.loop, faults=faults, monitor=monitor,
-                        retreat=scenario.retreat, press_limit=scenario.press_limit,
-                        gains=robot.ARM_GAINS[world.arm_gains])
-    policy = ContourPolicy(estimator, scenario.gains, scenario.desired, options=world.loop)
-    powder = Powder(scene, min_pressure=world.wipe_pressure_pa) if scenario.task == "bathing" else None
-    sleeve = Sleeve(world.sleeve_radius_m) if scenario.task == "dressing" else None
+    normalisation = estimator.normalisation
+    episode = task.episode(participant, scenario.pose, scenario.motion, sensor=sensor, seed=rng_seed, world=world,
+                           faults=parse_faults(faults), time_limit=time_limit,
+                           training=None if normalisation is None else (normalisation.input_mean, normalisation.input_std))
+    follower, scene = episode.follower, episode.scene
+    policy = ContourPolicy(estimator, scenario.gains, task.desired, options=world.loop)
     recording = nullcontext()
     if record is not None:
         from capsim.loop.record import Recorder  # rerun loads only when recording
@@ -325,27 +143,17 @@ def run_trial(
         recording = Recorder(record, scene.model, sensor_site="sensor")
     started = time.perf_counter()
     with recording as recorder:
-        follower.start()
-        if powder is not None:
-            powder.update(scene)
+        episode.start()
         logged = 0
-        while follower.stop_reason is None:
+        while episode.stop is None:
             action, estimate = policy(follower.window, follower.label())
-            follower.act(action, estimate)
+            episode.step(action, estimate)
             if recorder is not None:
                 for _, text in follower.events[logged:]:
                     recorder.message(text, level="WARN")
                 logged = len(follower.events)
-            if powder is not None:
-                powder.update(scene)
-            else:
-                sleeve.update(scene)
-            if recorder is not None:
-                _log(recorder, follower, powder)
-            if sleeve is not None and sleeve.failure is not None and not follower.controller.halted:
-                break
-        failure = sleeve.failure if sleeve is not None and not follower.controller.halted else None
-        stop = "force" if follower.controller.halted else failure or follower.stop_reason
+                _log(recorder, episode)
+        stop = episode.stop
         if recorder is not None:
             for _, text in follower.events[logged:]:
                 recorder.message(text, level="WARN")
@@ -364,10 +172,7 @@ def run_trial(
     every = slice(None, None, 10)  # progress at 10 Hz, interpolated to the samples
     progress = np.interp(times, times[every], [traversal.traversal_progress(c, scene.limb, p[:3, 3])
                                                for c, p in zip(capsules[every], poses[every])]) if len(times) else times
-    if scenario.task == "dressing":
-        success = stop == "end" and scene.sleeve_encircles(0)
-    else:
-        success = stop != "force" and powder.remaining == 0
+    success = episode.success()
     sensed = estimator.name != "open-loop" and len(labels) > 0
     error = np.abs(estimates - labels).mean(axis=0) if sensed else np.full(4, np.nan)
     metrics = {
@@ -395,17 +200,9 @@ def run_trial(
         "mae_p_z_cm": 100 * float(error[1]),
         "mae_theta_y_deg": float(np.degrees(error[2])),
         "mae_theta_z_deg": float(np.degrees(error[3])),
-        **_fault_metrics(follower, scenario, stop),
+        **_fault_metrics(follower, task, stop),
+        **episode.metrics(),
     }
-    if powder is not None:
-        metrics.update(powder_particles=len(powder), powder_remaining=powder.remaining,
-                       powder_fraction_removed=powder.fraction_removed,
-                       powder_removed_at_pa={f"{p:g}": powder.fraction_removed_at(p) for p in powders.THRESHOLDS},
-                       powder_centre_removed_at_pa={f"{p:g}": powder.fraction_removed_at(
-                           p, band_half_width=powders.CENTRE_HALF_WIDTH) for p in powders.THRESHOLDS})
-    else:
-        metrics.update(min_sleeve_slack_cm=100 * sleeve.slack, snagged=failure == "snag",
-                       slipped=failure == "slipped off")
     series = {
         "time_s": (times - times[0]).tolist() if len(times) else [],
         "progress_m": progress.tolist(),
@@ -420,7 +217,7 @@ def run_trial(
     return {"metrics": metrics, "series": series}
 
 
-def _fault_metrics(follower: Follower, scenario: Scenario, stop: str) -> dict:
+def _fault_metrics(follower: Follower, task: Task, stop: str) -> dict:
     """The trial's faults, their detection and the robot's response (`run_trial`)."""
     started = follower.tick_times[0] if follower.tick_times else 0.0
     onsets = [follower.sensor_faults.onsets[i] for i in follower.sensor_faults.onsets]
@@ -428,7 +225,7 @@ def _fault_metrics(follower: Follower, scenario: Scenario, stop: str) -> dict:
     first = min(onsets) if onsets else None
     detection = follower.detection
     if detection is not None and follower._retreat_from is not None:
-        action = f"stopped advancing, backed off {100 * scenario.retreat:.0f} cm and held"
+        action = f"stopped advancing, backed off {100 * task.retreat:.0f} cm and held"
     elif stop == "force":
         action = "force stop, compliant retreat"
     else:
@@ -445,15 +242,15 @@ def _fault_metrics(follower: Follower, scenario: Scenario, stop: str) -> dict:
     }
 
 
-def _log(recorder, follower: Follower, powder: Powder | None) -> None:
-    """One 10 Hz frame of the recording: scene, last reading, truth and estimate, errors, force, powder."""
-    scene = follower.scene
+def _log(recorder, episode: Episode) -> None:
+    """One 10 Hz frame of the recording: scene, last reading, truth and estimate, errors, force, and
+    what the task adds (`Task.record_frame`: the powder)."""
+    follower, scene = episode.follower, episode.scene
     truth, estimate = follower.labels[-1], follower.estimates[-1]
     scalars = {f"error/{name}": float(e) for name, e in zip(("p_y", "p_z", "theta_y", "theta_z"), estimate - truth)}
     scalars["progress_m"] = follower.progress()
-    if powder is not None:
-        scalars["powder_remaining"] = float(powder.remaining)
-        scalars["powder_fraction_removed"] = float(powder.fraction_removed)
+    extra = episode.task.record_frame(episode)
+    scalars.update(extra.pop("scalars", {}))
     recorder.log(
         scene.time,
         scene.data,
@@ -462,6 +259,6 @@ def _log(recorder, follower: Follower, powder: Powder | None) -> None:
         estimate=estimate,
         force=follower.forces[-1],
         capsules=scene.limb_capsules_world(),
-        powder=None if powder is None else (powder.positions(scene.limb_capsules_world()), powder.wiped),
         scalars=scalars,
+        **extra,
     )
