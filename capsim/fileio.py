@@ -1,22 +1,33 @@
 """Atomic file writes: a file is either complete or absent, never half written.
 
 A write goes to a temporary file beside its target (`.NAME.XXXXXXXX.tmp`; recordings use
-`.partial`) and is renamed into place; a process killed mid-write leaves the temporary file,
-which `remove_temporary_files` clears at the start of the next run in that folder."""
+`.partial`) and is renamed into place; `atomic_write_set` renames several only once all of them
+are written. A failed or interrupted write removes its temporary file; a process killed
+mid-write leaves it, and `remove_temporary_files` (a folder) or `remove_temporaries_of` (one
+target) clears it at the start of the next run. A failed write raises OSError naming its target.
+"""
 
 from __future__ import annotations
 
+import glob
+import io
 import json
 import os
 import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
+__all__ = ["TEMPORARY_SUFFIXES", "atomic_savez", "atomic_torch_save", "atomic_write_json", "atomic_write_set",
+           "atomic_write_text", "atomic_write_with", "json_text", "remove_temporaries_of", "remove_temporary_files", "torch_bytes"]
 
-def atomic_write_with(path, write) -> None:
-    """Call write(handle) on a temporary file beside `path`, then rename it into place."""
-    path = Path(path)
+Writer = Callable[[io.BufferedWriter], object]
+
+
+def _staged(path: Path, write: Writer) -> Path:
+    """Call write(handle) on a temporary file beside `path`, synced to disk; returns its name. On
+    any failure the temporary file is removed, and an OSError without a file name gets `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -27,10 +38,35 @@ def atomic_write_with(path, write) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file ordinary permissions
-        os.replace(tmp, path)
+    except OSError as error:
+        Path(tmp).unlink(missing_ok=True)
+        if error.filename is None and error.errno is not None:
+            raise OSError(error.errno, error.strerror, str(path)) from error
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return Path(tmp)
+
+
+def atomic_write_set(writers: Mapping[str | Path, Writer]) -> None:
+    """Write several files as a set: each write(handle) goes to a temporary file beside its
+    target, and only once every one has succeeded are they renamed into place. If any fails (a
+    full disk) or is interrupted, the temporary files are removed and no target is touched."""
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for path, write in writers.items():
+            staged.append((_staged(Path(path), write), Path(path)))
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+
+
+def atomic_write_with(path, write: Writer) -> None:
+    """Call write(handle) on a temporary file beside `path`, then rename it into place."""
+    atomic_write_set({path: write})
 
 
 def atomic_savez(path, **arrays: np.ndarray) -> None:
@@ -43,9 +79,30 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_with(path, lambda handle: handle.write(text.encode()))
 
 
+def json_text(obj) -> str:
+    """obj as the JSON capsim writes: indented, keys sorted, a final newline."""
+    return json.dumps(obj, indent=2, sort_keys=True) + "\n"
+
+
 def atomic_write_json(path, obj) -> None:
-    """Write JSON (indented, sorted keys) to `path` atomically."""
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    """Write JSON (`json_text`) to `path` atomically."""
+    atomic_write_text(path, json_text(obj))
+
+
+def torch_bytes(obj) -> bytes:
+    """`torch.save` of obj into memory: torch's writer turns a failed write into RuntimeErrors
+    chained to the OSError, so the bytes are made first and written as a plain file."""
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def atomic_torch_save(path, obj) -> None:
+    """torch.save of obj to `path` atomically; a failed write is a plain OSError naming `path`."""
+    data = torch_bytes(obj)
+    atomic_write_with(path, lambda handle: handle.write(data))
 
 
 TEMPORARY_SUFFIXES = (".tmp", ".partial")
@@ -61,4 +118,15 @@ def remove_temporary_files(folder) -> list[Path]:
     found = [p for p in folder.rglob(".*") if p.name.endswith(TEMPORARY_SUFFIXES) and p.is_file()]
     for path in found:
         path.unlink(missing_ok=True)
+    return found
+
+
+def remove_temporaries_of(path) -> list[Path]:
+    """Delete the temporary files that interrupted atomic writes of `path` left beside it; returns them."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    found = [p for p in path.parent.glob(f".{glob.escape(path.name)}.*.tmp") if p.is_file()]
+    for tmp in found:
+        tmp.unlink(missing_ok=True)
     return found

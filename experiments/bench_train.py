@@ -1,4 +1,4 @@
-"""Training speed of capsim.train beside this machine's dense matmul throughput.
+"""Training speed of capsim.learning.training beside this machine's dense matmul throughput.
 
 Times one optimisation step at batch 128 (windows gathered from a 100 Hz stream, forward,
 backward, Adam) and extrapolates an epoch of 630,000 windows; measures torch's float32 matmul
@@ -22,7 +22,7 @@ import torch
 
 from capsim import fileio
 from capsim.learning.network import make_network
-from capsim.train import gather, make_optimiser, train_step
+from capsim.learning.training import gather, make_optimiser, train_step
 
 WINDOWS = 630_000
 BATCH = 128

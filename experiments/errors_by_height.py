@@ -19,7 +19,7 @@ import numpy as np
 from capsim import fileio
 from capsim.learning import dataset
 from capsim.learning.network import load_estimator
-from capsim.train import VALIDATION, errors, split_by_trajectory
+from capsim.learning.training import VALIDATION, errors, split_by_trajectory
 
 BANDS_CM = ((0, 2), (2, 5), (5, 8), (8, 15.01))
 

@@ -1,9 +1,16 @@
-"""Tests of capsim.learning.network and capsim.train on synthetic datasets (no simulator needed)."""
+"""Tests of capsim.learning.network, capsim.learning.training and capsim.train on synthetic datasets
+(no simulator needed)."""
 
+import errno
 import json
 import math
+import os
+import pickle
+import signal
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +18,8 @@ import pytest
 import torch
 from test_dataset import write_synthetic
 
-from capsim import train
-from capsim.learning import dataset
+from capsim import fileio, resources
+from capsim.learning import dataset, network, training
 from capsim.learning.network import (
     Estimator,
     HeightBaseline,
@@ -20,7 +27,8 @@ from capsim.learning.network import (
     load_estimator,
     make_network,
 )
-from capsim.train import TrainArgs, errors, main, run, split_by_trajectory
+from capsim.learning.training import Recipe, errors, progress_path, run_training, split_by_trajectory
+from capsim.train import TrainArgs, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +40,7 @@ def trained(tmp_path_factory):
     data = write_synthetic(root / "training", locations=("wrist", "shin", "knee"), iterations=30, chunk=10)
     other = write_synthetic(root / "participant1", locations=("forearm",), iterations=8, seed=7)
     args = TrainArgs(data=data, out=root / "model.pt", epochs=3, eval_data=(other,))
-    return args, run(args)
+    return args, run_training(data, args.out, args.recipe(), eval_data=(other,))
 
 
 def test_tiny_training_beats_predicting_the_mean(trained):
@@ -95,17 +103,86 @@ def test_checkpoint_for_another_window_or_sensor_is_refused(tmp_path):
     with pytest.raises(ValueError, match="6 electrodes, expected 4"):
         load_estimator(path, expect_window=30, expect_channels=4)
     path.write_bytes(path.read_bytes()[:500])
-    with pytest.raises(ValueError, match="not a readable checkpoint"):
+    with pytest.raises(ValueError, match="not a checkpoint: no zip archive"):
         load_estimator(path)
     with pytest.raises(FileNotFoundError):
         load_estimator(tmp_path / "missing.pt")
+
+
+def _one_line_refusal(path, match: str) -> str:
+    with pytest.raises(ValueError, match=match) as refused:
+        load_estimator(path)
+    assert "\n" not in str(refused.value)
+    return str(refused.value)
+
+
+@pytest.mark.parametrize("where", [0.1, 0.3, 0.5, 0.7, 0.9, 0.99])
+def test_a_damaged_checkpoint_is_refused(trained, tmp_path, where):
+    raw = bytearray(Path(trained[0].out).read_bytes())
+    start = int(where * (len(raw) - 4096))
+    raw[start:start + 4096] = np.random.default_rng(start).integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    path = tmp_path / "damaged.pt"
+    path.write_bytes(raw)
+    _one_line_refusal(path, "damaged")
+
+
+def test_a_changed_weight_fails_the_checksum(trained, tmp_path):
+    checkpoint = torch.load(trained[0].out, weights_only=True)
+    checkpoint["state_dict"]["0.weight"][0, 0] += 1e-3
+    torch.save(checkpoint, tmp_path / "edited.pt")
+    _one_line_refusal(tmp_path / "edited.pt", "do not match the checksum")
+
+
+def test_files_that_are_no_checkpoint_are_refused_in_one_line(trained, tmp_path, recwarn):
+    truncated, text, plain, objects = (tmp_path / name for name in ("t.pt", "text.pt", "plain.pkl", "objects.pt"))
+    truncated.write_bytes(Path(trained[0].out).read_bytes()[:100_000])
+    text.write_text("weights\n" * 100)
+    plain.write_bytes(pickle.dumps({"format": "capsim-estimator/2"}))
+    torch.save({"format": "capsim-estimator/2", "when": __import__("datetime").date(2019, 1, 1)}, objects)
+    _one_line_refusal(truncated, "no zip archive")
+    _one_line_refusal(text, "no zip archive")
+    _one_line_refusal(plain, "plain pickle.*refused unread")
+    _one_line_refusal(objects, "Python objects beyond tensors.*refused")
+    assert not [w for w in recwarn if "weights_only" in str(w.message) or "pickle" in str(w.message)]
+
+
+def _unchecked(path, out):
+    """The checkpoint at `path` as the first format wrote it: no checksum."""
+    checkpoint = torch.load(path, weights_only=True)
+    del checkpoint["checksum"]
+    checkpoint["format"] = network.FORMAT_UNCHECKED
+    torch.save(checkpoint, out)
+    return checkpoint
+
+
+def test_a_checkpoint_without_checksum_is_refused_until_resaved(trained, tmp_path):
+    old = _unchecked(trained[0].out, tmp_path / "old.pt")
+    _one_line_refusal(tmp_path / "old.pt", "carries no checksum; re-save it once with .*resave_checkpoint")
+    raw = bytearray((tmp_path / "old.pt").read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # one weight's byte flipped: only the zip record's CRC-32 tells
+    (tmp_path / "flipped.pt").write_bytes(raw)
+    with pytest.raises(ValueError, match="CRC-32"):
+        network.resave_checkpoint(tmp_path / "flipped.pt")
+    assert network.resave_checkpoint(tmp_path / "old.pt", tmp_path / "new.pt") == tmp_path / "new.pt"
+    new = torch.load(tmp_path / "new.pt", weights_only=True)
+    assert new["format"] == network.FORMAT and new["checksum"] == network.checksum(new)
+    assert all(torch.equal(old["state_dict"][k], new["state_dict"][k]) for k in old["state_dict"])
+    assert all(torch.equal(old["normalisation"][k], new["normalisation"][k]) for k in old["normalisation"])
+    assert (old["config"], old["baseline"], old["info"]) == (new["config"], new["baseline"], new["info"])
+    load_estimator(tmp_path / "new.pt")
+
+
+@pytest.mark.parametrize("name", sorted(resources.DEFAULT_MODELS.values()))
+def test_shipped_models_carry_their_checksum(name):
+    checkpoint = torch.load(resources.asset(name), weights_only=True)
+    assert checkpoint["format"] == network.FORMAT and checkpoint["checksum"] == network.checksum(checkpoint)
 
 
 def test_same_seed_same_model(tmp_path):
     data = write_synthetic(tmp_path / "data", iterations=8)
 
     def weights(seed: int, name: str) -> dict:
-        run(TrainArgs(data=data, out=tmp_path / name, epochs=2, seed=seed))
+        run_training(data, tmp_path / name, Recipe(epochs=2, seed=seed))
         return torch.load(tmp_path / name, weights_only=True)["state_dict"]
 
     a, b, c = weights(0, "a.pt"), weights(0, "b.pt"), weights(1, "c.pt")
@@ -115,38 +192,43 @@ def test_same_seed_same_model(tmp_path):
 
 def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
     data = write_synthetic(tmp_path / "data", iterations=8)
-    run(TrainArgs(data=data, out=tmp_path / "whole.pt", epochs=3))
+    run_training(data, tmp_path / "whole.pt", Recipe(epochs=3))
     whole = torch.load(tmp_path / "whole.pt", weights_only=True)
-    assert not train.progress_path(tmp_path / "whole.pt").exists()
+    assert not progress_path(tmp_path / "whole.pt").exists()
 
-    save = train.fileio.atomic_write_with
+    save = fileio.atomic_write_with
     saved: list[Path] = []
 
     def save_then_stop(path, write):
         save(path, write)
         saved.append(Path(path))
-        if Path(path) == train.progress_path(tmp_path / "resumed.pt") and len(saved) == 2:
+        if Path(path) == progress_path(tmp_path / "resumed.pt") and len(saved) == 2:
             raise KeyboardInterrupt  # killed after its second epoch
 
-    monkeypatch.setattr(train.fileio, "atomic_write_with", save_then_stop)
+    monkeypatch.setattr(fileio, "atomic_write_with", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3))
-    monkeypatch.setattr(train.fileio, "atomic_write_with", save)
-    assert not (tmp_path / "resumed.pt").exists() and train.progress_path(tmp_path / "resumed.pt").is_file()
+        run_training(data, tmp_path / "resumed.pt", Recipe(epochs=3))
+    monkeypatch.setattr(fileio, "atomic_write_with", save)
+    assert not (tmp_path / "resumed.pt").exists() and progress_path(tmp_path / "resumed.pt").is_file()
     with pytest.raises(ValueError, match="other data or flags"):
-        run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3, seed=1))
-    report = run(TrainArgs(data=data, out=tmp_path / "resumed.pt", epochs=3))
+        run_training(data, tmp_path / "resumed.pt", Recipe(epochs=3, seed=1))
+    stale = tmp_path / "..resumed.pt.progress.killed00.tmp"  # a run killed while it wrote its state
+    stale.write_bytes(b"\0" * 1000)
+    report = run_training(data, tmp_path / "resumed.pt", Recipe(epochs=3))
     resumed = torch.load(tmp_path / "resumed.pt", weights_only=True)
     assert report["training"]["resumed_after_epoch"] == 2
     assert all(torch.equal(whole["state_dict"][k], resumed["state_dict"][k]) for k in whole["state_dict"])
-    assert not train.progress_path(tmp_path / "resumed.pt").exists()
+    assert not progress_path(tmp_path / "resumed.pt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "data", "resumed.pt", "resumed_loss.png", "resumed_report.json", "resumed_report.md",
+        "whole.pt", "whole_loss.png", "whole_report.json", "whole_report.md"]
 
 
 def test_augmentation_is_seeded_and_off_by_default(tmp_path):
     data = write_synthetic(tmp_path / "data", iterations=8)
 
     def weights(name: str, **augment) -> dict:
-        run(TrainArgs(data=data, out=tmp_path / name, epochs=2, **augment))
+        run_training(data, tmp_path / name, Recipe(epochs=2, **augment))
         return torch.load(tmp_path / name, weights_only=True)["state_dict"]
 
     plain, a, b = weights("plain.pt"), weights("a.pt", augment_offset=0.5, augment_noise=1.0), \
@@ -154,8 +236,8 @@ def test_augmentation_is_seeded_and_off_by_default(tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], plain[k]) for k in a)
     x = torch.zeros((3, 50 * 6))
-    assert torch.equal(train.Augmentation(0.0, 0.0, np.ones(6), 50, 0, torch.device("cpu"))(x), x)
-    shifted = train.Augmentation(2.0, 0.0, np.full(6, 4.0), 50, 0, torch.device("cpu"))(x).reshape(3, 50, 6)
+    assert torch.equal(training.Augmentation(0.0, 0.0, np.ones(6), 50, 0, torch.device("cpu"))(x), x)
+    shifted = training.Augmentation(2.0, 0.0, np.full(6, 4.0), 50, 0, torch.device("cpu"))(x).reshape(3, 50, 6)
     assert torch.all(shifted == shifted[:, :1]) and shifted.std() > 0  # one offset per window and channel
     with pytest.raises(ValueError, match="augment-noise"):
         TrainArgs(data=data, out=tmp_path / "x.pt", augment_noise=-1.0)
@@ -182,7 +264,8 @@ def test_errors_are_in_centimetres_and_degrees():
 
 
 def one_error_line(capsys) -> str:
-    lines = capsys.readouterr().err.strip().splitlines()
+    """The one line on stderr besides the progress bars."""
+    lines = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("training:")]
     assert len(lines) == 1, lines
     assert lines[0].startswith("python -m capsim.train: error: ")
     return lines[0]
@@ -222,3 +305,75 @@ def test_eval_data_with_another_sensor_is_refused(tmp_path, capsys):
     wet = write_synthetic(tmp_path / "wet", iterations=4, cover="wet_cloth")
     assert main(["--data", str(data), "--out", str(tmp_path / "m.pt"), "--eval-data", str(wet)]) == 2
     assert "another sensor" in one_error_line(capsys)
+
+
+def _disk_full_for(monkeypatch, full: Callable[[Path], bool]) -> None:
+    """Writes of the files `full` names fail half way with ENOSPC, as on a full disk."""
+    staged = fileio._staged
+
+    def write_until_full(path, write):
+        if not full(Path(path)):
+            return staged(path, write)
+
+        def half_then_full(handle):
+            handle.write(b"\0" * 4096)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        return staged(path, half_then_full)
+
+    monkeypatch.setattr(fileio, "_staged", write_until_full)
+
+
+def _files(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_full_disk_at_the_end_writes_nothing_and_keeps_the_state(tmp_path, monkeypatch, capsys):
+    data = write_synthetic(tmp_path / "data", iterations=4)
+    out = tmp_path / "models" / "m.pt"
+    _disk_full_for(monkeypatch, lambda path: path.name == "m_report.md")
+    assert main(["--data", str(data), "--out", str(out), "--epochs", "2"]) == 2
+    line = one_error_line(capsys)
+    assert f"cannot write {out.parent / 'm_report.md'}: No space left on device" in line and "resume" in line
+    assert _files(out.parent) == [progress_path(out).name]  # the set is absent, no temporary file is left
+    monkeypatch.undo()
+    assert main(["--data", str(data), "--out", str(out), "--epochs", "2"]) == 0
+    report = json.loads((out.parent / "m_report.json").read_text())
+    assert report["training"]["resumed_after_epoch"] == 2
+    assert _files(out.parent) == ["m.pt", "m_loss.png", "m_report.json", "m_report.md"]
+
+
+def test_full_disk_while_saving_the_state_keeps_the_last_one(tmp_path, monkeypatch, capsys):
+    data = write_synthetic(tmp_path / "data", iterations=4)
+    out = tmp_path / "m.pt"
+    states = []
+
+    def second_state(path: Path) -> bool:
+        states.extend([path] if path == progress_path(out) else [])
+        return len(states) == 2
+
+    _disk_full_for(monkeypatch, second_state)
+    assert main(["--data", str(data), "--out", str(out), "--epochs", "3"]) == 2
+    assert f"cannot write {progress_path(out)}: No space left on device" in one_error_line(capsys)
+    assert _files(tmp_path) == [progress_path(out).name, "data"]
+    assert len(torch.load(progress_path(out), weights_only=True)["history"]["train_loss"]) == 1
+
+
+def test_sigterm_removes_the_temporary_files(tmp_path):
+    data = write_synthetic(tmp_path / "data", iterations=4)
+    out = tmp_path / "m.pt"
+    command = [sys.executable, "-m", "capsim.train", "--data", str(data), "--out", str(out), "--epochs", "100000"]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(600):
+            if progress_path(out).exists():
+                break
+            time.sleep(0.1)
+        process.send_signal(signal.SIGTERM)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 130
+    assert stderr.strip().splitlines()[-1] == "python -m capsim.train: interrupted; run the same command again to resume"
+    assert "Traceback" not in stderr
+    assert _files(tmp_path) == [progress_path(out).name, "data"]

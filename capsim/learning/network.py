@@ -18,12 +18,19 @@ by least squares on p_z; predictions are clipped to the range of heights it was 
 A checkpoint is a dict of plain tensors, numbers, strings, lists and dicts written by
 `torch.save`, so `torch.load(path, weights_only=True)` reads it:
 {"format", "config" (window, channels, hidden sizes, label names and units, sensor parameters),
-"state_dict", "normalisation" (four float64 tensors), "baseline" (alpha, beta, ...), "info"}.
+"state_dict", "normalisation" (four float64 tensors), "baseline" (alpha, beta, ...), "info",
+"checksum"}. The checksum (`checksum`) is the sha256 of everything else, tensors by their bytes;
+`load_estimator` refuses a file whose contents do not match it, so a damaged file cannot load
+with garbage weights. Checkpoints of the first format (FORMAT_UNCHECKED) carry none and are
+refused too; `resave_checkpoint` upgrades one after checking its zip records' CRC-32.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import pickle
+import warnings
 import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -44,11 +51,15 @@ __all__ = [
     "Estimator",
     "HeightBaseline",
     "Normalisation",
+    "checksum",
     "load_estimator",
     "make_network",
+    "resave_checkpoint",
 ]
 
-FORMAT = "capsim-estimator/1"
+FORMAT = "capsim-estimator/2"
+FORMAT_UNCHECKED = "capsim-estimator/1"
+"""The first format: the same contents without a checksum."""
 HIDDEN = (400, 400, 400, 400)
 CENTRE_ELECTRODES = (1, 4)
 """The two electrodes at the centre of the 3 x 2 grid (row-major numbering of capsim.sensing.sensor)."""
@@ -172,11 +183,11 @@ class Estimator:
         return y.double().numpy().reshape(*w.shape[:-2], len(LABEL_NAMES))
 
     def checkpoint(self) -> dict:
-        """The checkpoint dict (see the module docstring)."""
+        """The checkpoint dict with its checksum (see the module docstring)."""
         to_tensor = lambda a: torch.tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
         baseline = asdict(self.baseline)
         baseline["p_z_range"], baseline["electrodes"] = list(baseline["p_z_range"]), list(baseline["electrodes"])
-        return {
+        checkpoint = {
             "format": FORMAT,
             "config": {
                 "window": self.window, "channels": self.channels, "hidden": list(self.hidden),
@@ -187,26 +198,110 @@ class Estimator:
             "baseline": baseline,
             "info": self.info,
         }
+        checkpoint["checksum"] = checksum(checkpoint)
+        return checkpoint
 
     def save(self, path: str | Path) -> None:
-        """Write the checkpoint atomically with torch.save."""
-        checkpoint = self.checkpoint()
-        fileio.atomic_write_with(path, lambda handle: torch.save(checkpoint, handle))
+        """Write the checkpoint atomically with torch.save (OSError naming `path` if the disk refuses)."""
+        fileio.atomic_torch_save(path, self.checkpoint())
+
+
+def _contents(value):
+    """A JSON-able picture of a checkpoint's value: tensors by dtype, shape and sha256 of their bytes."""
+    if isinstance(value, torch.Tensor):
+        tensor = value.detach().cpu().contiguous()
+        return {"dtype": str(tensor.dtype), "shape": list(tensor.shape),
+                "sha256": hashlib.sha256(tensor.numpy().tobytes()).hexdigest()}
+    if isinstance(value, Mapping):
+        return {str(key): _contents(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_contents(item) for item in value]
+    return value
+
+
+def checksum(checkpoint: Mapping) -> str:
+    """sha256 of a checkpoint's contents but its "checksum" entry: every tensor's dtype, shape and
+    bytes, every other value as sorted JSON."""
+    contents = _contents({key: value for key, value in checkpoint.items() if key != "checksum"})
+    return hashlib.sha256(json.dumps(contents, sort_keys=True).encode()).hexdigest()
+
+
+def _first_sentence(error: BaseException) -> str:
+    text = str(error).strip().splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {text.split('. ')[0][:120]}" if text else type(error).__name__
+
+
+def _read_checkpoint(path: Path) -> dict:
+    """The checkpoint dict of a file (weights only, torch's warnings silenced); ValueError with one
+    line if it is no zip archive, a plain pickle, holds objects beyond plain values, or is damaged."""
+    if not zipfile.is_zipfile(path):
+        with open(path, "rb") as handle:
+            start = handle.read(1)
+        if start == b"\x80":
+            raise ValueError(f"{path} is a plain pickle, not a checkpoint: refused unread (unpickling can run code)")
+        raise ValueError(f"{path} is not a checkpoint: no zip archive (truncated, or another kind of file)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        if "weights only" in str(error).lower():
+            raise ValueError(f"{path} holds Python objects beyond tensors and plain values: refused "
+                             "(a checkpoint has none)") from None
+        raise ValueError(f"{path} is damaged or not a checkpoint ({_first_sentence(error)})") from None
+    except Exception as error:  # noqa: BLE001 - damaged bytes raise whatever the reader meets first
+        raise ValueError(f"{path} is damaged or not a checkpoint ({_first_sentence(error)})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in (FORMAT, FORMAT_UNCHECKED):
+        raise ValueError(f"{path} is not a {FORMAT} checkpoint")
+    return ckpt
+
+
+def _verified(ckpt: dict, path: Path) -> dict:
+    if ckpt["format"] == FORMAT_UNCHECKED:
+        raise ValueError(f"{path} is a {FORMAT_UNCHECKED} checkpoint, which carries no checksum; re-save it once "
+                         "with capsim.learning.network.resave_checkpoint")
+    try:
+        matches = ckpt.get("checksum") == checksum(ckpt)
+    except (TypeError, ValueError, RuntimeError):  # values a checkpoint cannot hold
+        matches = False
+    if not matches:
+        raise ValueError(f"{path} is damaged: its contents do not match the checksum it was saved with")
+    return ckpt
 
 
 def load_estimator(path: str | Path, expect_window: int = WINDOW, expect_channels: int = N_CHANNELS,
                    expect_sensor: Mapping | None = None) -> Estimator:
-    """Read a checkpoint (weights_only); refuse one for another window size, number of electrodes
-    or, when `expect_sensor` is given, other values of those sensor parameters."""
+    """Read a checkpoint (weights only) and verify its checksum; refuse one for another window size,
+    number of electrodes or, when `expect_sensor` is given, other values of those sensor parameters.
+    Every refusal is a ValueError of one line (FileNotFoundError where there is no file)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
-        raise ValueError(f"{path} is not a readable checkpoint: {str(error).splitlines()[0]}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} checkpoint")
+    return _estimator(_verified(_read_checkpoint(path), path), path, expect_window, expect_channels, expect_sensor)
+
+
+def resave_checkpoint(path: str | Path, out: str | Path | None = None) -> Path:
+    """Write a checkpoint of the first format (no checksum) again with its checksum, to `out`
+    (default: in place); its tensors are unchanged. The zip records' CRC-32 are checked first, so
+    a file damaged since it was written is refused. Returns where it was written."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    ckpt = _read_checkpoint(path)
+    with zipfile.ZipFile(path) as archive:
+        bad = archive.testzip()
+    if bad is not None:
+        raise ValueError(f"{path} is damaged: the CRC-32 of its record {bad} does not match")
+    config = ckpt.get("config") if isinstance(ckpt.get("config"), dict) else {}
+    estimator = _estimator(ckpt, path, config.get("window"), config.get("channels"), None)
+    target = path if out is None else Path(out)
+    estimator.save(target)
+    return target
+
+
+def _estimator(ckpt: dict, path: Path, expect_window: int, expect_channels: int,
+               expect_sensor: Mapping | None) -> Estimator:
+    """The Estimator of a checkpoint dict, checked against the expected window, channels and sensor."""
     try:
         config, norm, base = ckpt["config"], ckpt["normalisation"], dict(ckpt["baseline"])
         window, channels, hidden, sensor = config["window"], config["channels"], config["hidden"], config["sensor"]
