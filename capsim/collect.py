@@ -30,11 +30,10 @@ from tqdm import tqdm
 
 from capsim import fileio
 from capsim.cli import run_command
-from capsim.constants import CONTROL_PERIOD, TARGET_HIGH, TARGET_LOW
+from capsim.constants import COVERS, CONTROL_PERIOD, TARGET_HIGH, TARGET_LOW, Cover
 from capsim.errors import ConfigurationError
 from capsim.learning import dataset
 from capsim.learning.collection import (
-    COVERS,
     LIFT_CLEARANCE,
     LOCATIONS,
     POSES,
@@ -74,8 +73,8 @@ class Args:
     """Iterations (targets) per location, N."""
     seed: int = 0
     """Seed of the targets, the speeds and the readout noise (non-negative)."""
-    cover: str = "gown"
-    """Sensor cover: gown (dry hospital gown) or wet_cloth (wet washcloth)."""
+    cover: Cover = "gown"
+    """Sensor cover: gown (dry hospital gown), wet_cloth (wet washcloth) or none (the bare plate)."""
     person: str = "training"
     """Whose limbs are sensed (capsim.world.human.PERSON_NAMES)."""
     locations: tuple[str, ...] = LOCATIONS

@@ -6,11 +6,19 @@ This module imports nothing from capsim; every other module may import it.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
-__all__ = ["CONTROL_PERIOD", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "TARGET_HIGH",
+__all__ = ["COVERS", "CONTROL_PERIOD", "Cover", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "TARGET_HIGH",
            "TARGET_LOW", "WINDOW"]
 
+Cover = Literal["none", "gown", "wet_cloth"]
+COVERS = ("none", "gown", "wet_cloth")
+"""What covers the sensor plate: nothing, the dry gown (dressing) or the wet washcloth (bathing).
+The one vocabulary of the tool variant: the sensor model's cover (`capsim.sensing.sensor`), the
+mechanical attachment on the tool (`capsim.world.scene`), the cover a dataset was collected with
+and the cover a checkpoint was trained for."""
 N_ELECTRODES = 6
 """Electrodes of the paper's sensor (row-major, `capsim.sensing.layout`)."""
 N_CHANNELS = N_ELECTRODES

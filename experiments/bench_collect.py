@@ -49,7 +49,7 @@ def per_sample_costs(cover: str, samples: int = 2048, ik_steps: int = 200) -> di
     """Seconds per sample of the label (against the location's capsule, as the collection labels)
     and of the sensor model, on sensor poses drawn in S over the forearm; and seconds of one IK
     step (the arm's control tick, 10 per robot second) towards the first of them."""
-    scene = scenes.build_scene("training", "collection_arm", attachment=None)
+    scene = scenes.build_scene("training", "collection_arm", cover="none")
     capsules = scene.limb_capsules_world()
     site = collection.Site("forearm", traversal.location_pose(capsules, "forearm", 0.0), capsules)
     index = traversal.COLLECTION_LOCATIONS["forearm"][0]
@@ -77,7 +77,7 @@ def physics_only(seconds: float = 20.0, repeats: int = 3) -> dict:
     """Wall seconds per simulated second of MuJoCo alone on the collection's scene (best of `repeats`)."""
     walls = []
     for _ in range(repeats):
-        scene = scenes.build_scene("training", "collection_arm", attachment=None)
+        scene = scenes.build_scene("training", "collection_arm", cover="none")
         steps = round(seconds / scene.model.opt.timestep)
         start = time.perf_counter()
         scene.step(steps)

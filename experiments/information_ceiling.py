@@ -29,7 +29,8 @@ from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
 from capsim.world import human
 
-COVERS = ("gown", "wet_cloth")
+TASK_COVERS = ("gown", "wet_cloth")
+"""The covers of the paper's two tasks (dressing, bathing)."""
 BANDS_CM = ((0, 2), (2, 4), (4, 6), (6, 8), (8, 10), (10, 15))
 ERROR_BANDS_CM = ((0, 2), (2, 5), (5, 8), (8, 15))
 """The bands of experiments/errors_by_height.py, for the side-by-side table."""
@@ -181,7 +182,7 @@ def sanity(radii) -> dict:
         "new_all": (NEW, {}),
     }
     out = {}
-    for cover in COVERS:
+    for cover in TASK_COVERS:
         for radius in radii:
             jac, m = ceiling.jacobian(ceiling.limb_readings(Sensor(cover=cover), radius), y)
             rows = {name: dict(zip(KEYS, (ceiling.crb(jac, ceiling.window_covariance(m, r, **flags)) * TO_REPORT).tolist()))
@@ -340,7 +341,7 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=50, help="samples per window")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--chunk", type=int, default=64, help="poses per fast-path batch")
-    parser.add_argument("--covers", nargs="+", default=list(COVERS), choices=COVERS)
+    parser.add_argument("--covers", nargs="+", default=list(TASK_COVERS), choices=TASK_COVERS)
     args = parser.parse_args()
     start = time.perf_counter()
     rng = np.random.default_rng(args.seed)

@@ -95,7 +95,7 @@ def tiny(tmp_path_factory):
 
 def _site(location: str) -> Site:
     limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
-    scene = scenes.build_scene("training", collection.POSES[limb], attachment=None)
+    scene = scenes.build_scene("training", collection.POSES[limb], cover="none")
     capsules = scene.limb_capsules_world()
     return Site(location, traversal.location_pose(capsules, location, 0.0), capsules)
 
@@ -266,7 +266,7 @@ def test_readout_draws_do_not_depend_on_the_capacitance():
 
 @pytest.mark.parametrize("argv, message", [
     (["--locations", "forearm,elbow"], "--locations"),
-    (["--cover", "velvet"], "unknown cover"),
+    (["--cover", "velvet"], "invalid choice"),
     (["--iterations", "0"], "--iterations"),
     (["--person", "nobody"], "unknown person"),
     (["--workers", "two"], "--workers"),

@@ -100,7 +100,7 @@ def test_composition(dressing):
     assert mujoco.mj_name2id(bathing.model, mujoco.mjtObj.mjOBJ_BODY, "washcloth") >= 0
     assert mujoco.mj_name2id(bathing.model, mujoco.mjtObj.mjOBJ_SITE, scene.SLEEVE_SITE) == -1
     bare = scene.build_scene("training", "collection_arm")
-    assert bare.attachment is None and bare.model.nq == len(robot.ARM_JOINTS)
+    assert bare.cover == "none" and bare.model.nq == len(robot.ARM_JOINTS)
 
 
 def test_limbs_collide_with_the_tool_but_not_with_each_other(dressing):
@@ -259,8 +259,8 @@ def test_bad_input_is_refused(dressing):
         scene.build_scene("nobody", "dressing")
     with pytest.raises(ValueError, match="unknown pose"):
         scene.build_scene("training", "cartwheel")
-    with pytest.raises(ValueError, match="unknown attachment"):
-        scene.build_scene("training", "dressing", attachment="towel")
+    with pytest.raises(ValueError, match="unknown cover"):
+        scene.build_scene("training", "dressing", cover="towel")
     with pytest.raises(ValueError, match="torso_lift"):
         scene.build_scene("training", "dressing", torso_lift=0.5)
     with pytest.raises(ValueError, match="torso_lift"):

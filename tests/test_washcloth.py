@@ -69,7 +69,7 @@ def test_the_stop_holds_the_cloth_at_half_its_thickness():
 
 
 def test_the_elements_touch_only_the_limb_and_the_controller_lets_them():
-    built = scene.build_scene("training", "collection_arm", attachment="washcloth")
+    built = scene.build_scene("training", "collection_arm", cover="wet_cloth")
     names = [washcloth.element_name(i) for i in range(washcloth.ROWS * washcloth.COLUMNS)]
     assert not set(names) & set(built.robot_geom_names)
     for name in names:
@@ -89,7 +89,7 @@ def test_the_elements_touch_only_the_limb_and_the_controller_lets_them():
 
 
 def test_the_skin_contacts_take_the_cloths_friction_and_solref():
-    built = scene.build_scene("training", "collection_arm", attachment="washcloth")
+    built = scene.build_scene("training", "collection_arm", cover="wet_cloth")
     ctrl = control.Controller(built, monitor=control.ForceMonitor(50.0))
     ctrl.set_target(traversal.location_pose(built.limb_capsules_world(), "forearm", 0.008))
     ctrl.step(1.0)

@@ -90,7 +90,6 @@ from capsim.world.control import Controller
 from capsim.world.ik import solve_ik
 
 __all__ = [
-    "COVERS",
     "LIFT_CLEARANCE",
     "LOCATIONS",
     "POSES",
@@ -110,7 +109,6 @@ __all__ = [
 
 LOCATIONS: tuple[str, ...] = traversal.LIMB_LOCATIONS["arm"] + traversal.LIMB_LOCATIONS["leg"]
 POSES = {"arm": "collection_arm", "leg": "collection_leg"}
-COVERS = ("gown", "wet_cloth")
 
 TRANSLATION_SPEED = (0.03, 0.10)
 """Range of the translation speed [m/s]."""
@@ -410,7 +408,7 @@ def collect_location(
     stored = stored_iterations(out, location, iterations, chunk)
     limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
     try:
-        scene = scenes.build_scene(person, POSES[limb], attachment=None)
+        scene = scenes.build_scene(person, POSES[limb], cover="none")
     except ValueError as error:
         raise CollectionError(f"{location}: {error}") from error
     capsules = scene.limb_capsules_world()

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
 
 import numpy as np
 import trimesh
 
 from capsim import geometry
-from capsim.constants import N_ELECTRODES
 from capsim.sensing import meshing
 
 __all__ = [
-    "COVERS", "Cover", "ELECTRODE_SIZE", "N_ELECTRODES", "PITCH_X", "PITCH_Y", "PLATE_SIZE", "Resolution",
+    "ELECTRODE_SIZE", "PITCH_X", "PITCH_Y", "PLATE_SIZE", "Resolution",
     "check_capsules", "cloth_contact", "cloth_sheet", "electrode_centers", "electrode_sheets", "plate_clearance",
 ]
 
@@ -29,9 +27,6 @@ ELECTRODE_SIZE = 0.03
 PITCH_X = 0.0425
 PITCH_Y = 0.055
 PLATE_SIZE = (0.115, 0.085)
-
-Cover = Literal["none", "gown", "wet_cloth"]
-COVERS = ("none", "gown", "wet_cloth")
 
 
 def electrode_centers() -> np.ndarray:

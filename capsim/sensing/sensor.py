@@ -48,31 +48,16 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from capsim.constants import N_ELECTRODES
+from capsim.constants import COVERS, N_ELECTRODES, Cover
 from capsim.sensing import layout, reference
-from capsim.sensing.circuit import MODES, Mode, Network, measure
+from capsim.sensing.circuit import MODES, Mode, Network
 from capsim.sensing.fastpath import surrogate as fastpath
-from capsim.sensing.layout import (
-    COVERS,
-    ELECTRODE_SIZE,
-    PITCH_X,
-    PITCH_Y,
-    PLATE_SIZE,
-    Cover,
-    Resolution,
-    electrode_centers,
-    plate_clearance,
-)
+from capsim.sensing.layout import Resolution
 
-__all__ = [
-    "COVERS", "Cover", "ELECTRODE_SIZE", "Method", "Mode", "N_ELECTRODES", "Network", "PITCH_X", "PITCH_Y",
-    "PLATE_SIZE", "Resolution", "Sensor", "electrode_centers", "measure", "plate_clearance", "validate_capsules",
-]
+__all__ = ["Method", "Sensor"]
 
 Method = Literal["fast", "reference"]
 
-validate_capsules = layout.check_capsules
-"""Check a capsule array (..., M, 7) in the sensor frame (`capsim.sensing.layout.check_capsules`)."""
 
 
 @dataclass(frozen=True)
@@ -115,7 +100,7 @@ class Sensor:
 
         Capsules are [x0, y0, z0, x1, y1, z1, radius] in the sensor frame; M = 0 is free space.
         """
-        capsules = validate_capsules(capsules)
+        capsules = layout.check_capsules(capsules)
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; expected 'grounded' or 'floating'")
         if method == "reference":

@@ -90,7 +90,7 @@ class Powder:
     """
 
     def __init__(self, scene: scenes.Scene, *, min_pressure: float | None = None, wipe_distance: float | None = None):
-        if scene.attachment != "washcloth":
+        if scene.cover != "wet_cloth":
             raise ValueError("powder is wiped by a washcloth; the scene has none")
         self.min_pressure = float(MIN_PRESSURE if min_pressure is None else min_pressure)
         self.wipe_distance = float(WIPE_DISTANCE if wipe_distance is None else wipe_distance)

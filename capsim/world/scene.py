@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from capsim import resources
+from capsim.constants import COVERS, Cover
 from capsim.geometry import capsules_to_parent
 from capsim.world import human
 from capsim.world.ik import solve_ik
@@ -70,16 +71,16 @@ TOOL_GEOMS = ("tool_handle", "ft_sensor", "tool_bracket", "tool_post", "sensor_p
 LIMB_GEOMS = ("limb_0", "limb_1", "limb_2")
 """Limb capsules, proximal -> distal (upper arm, forearm, hand or thigh, shin, foot)."""
 
-Attachment = Literal["gown", "washcloth"]
-ATTACHMENTS: tuple[str, ...] = ("gown", "washcloth")
-DEFAULT_ATTACHMENT: dict[str, Attachment | None] = {
-    "collection_arm": None,
-    "collection_leg": None,
+DEFAULT_COVER: dict[str, Cover] = {
+    "collection_arm": "none",
+    "collection_leg": "none",
     "dressing": "gown",
-    "bathing_arm": "washcloth",
-    "bathing_leg": "washcloth",
+    "bathing_arm": "wet_cloth",
+    "bathing_leg": "wet_cloth",
 }
-_ATTACHMENT_BODIES = {"gown": "sleeve", "washcloth": "washcloth"}
+"""The tool's cover in each pose (`capsim.constants.COVERS`)."""
+_COVER_BODIES = {"gown": "sleeve", "wet_cloth": "washcloth"}
+"""The body of assets/sensor_tool.xml that each cover attaches to the tool."""
 
 @dataclass(frozen=True)
 class Placement:
@@ -127,7 +128,7 @@ class Scene:
     The limb follows `human.limb_capsules(person, pose, t, motion)` placed by `limb_root`;
     `set_time` and `step` keep the mocap capsules on the script.
 
-    Attributes: model, data, person (`human.Person`), pose, limb ("arm" or "leg"), attachment,
+    Attributes: model, data, person (`human.Person`), pose, limb ("arm" or "leg"), cover,
     motion, limb_root (world <- limb root, 4x4), arm_joint_names (ARM_JOINTS), arm_qpos_index
     (their qpos addresses), limb_geom_names (LIMB_GEOMS) and robot_geom_names (the robot's
     geoms that collide with the limb, all but the washcloth's elements (`capsim.world.washcloth`),
@@ -139,7 +140,7 @@ class Scene:
         model: mujoco.MjModel,
         person: human.Person,
         pose: str,
-        attachment: Attachment | None,
+        cover: Cover,
         motion: human.Motion | None,
         limb_root: np.ndarray,
     ):
@@ -148,7 +149,7 @@ class Scene:
         self.person = person
         self.pose = pose
         self.limb = human.pose_limb(pose)
-        self.attachment = attachment
+        self.cover = cover
         self.motion = motion
         self.limb_root = np.array(limb_root, dtype=float)
         self.arm_joint_names = ARM_JOINTS
@@ -295,7 +296,7 @@ class Scene:
     # The gown sleeve.
     def sleeve_encircles(self, capsule_index: int) -> bool:
         """Whether a limb capsule's axis passes through the gown sleeve's opening."""
-        if self.attachment != "gown":
+        if self.cover != "gown":
             raise ValueError("the scene has no gown sleeve")
         if not 0 <= capsule_index < len(LIMB_GEOMS):
             raise ValueError(f"capsule_index must be in [0, {len(LIMB_GEOMS)}), got {capsule_index}")
@@ -309,8 +310,8 @@ class Scene:
         return bool(np.linalg.norm(crossing - centre) < SLEEVE_RADIUS)
 
 
-def _robot_spec(attachment: Attachment | None, torso_lift: float) -> mujoco.MjSpec:
-    """The arm with the tool in its gripper and the chosen attachment."""
+def _robot_spec(cover: Cover, torso_lift: float) -> mujoco.MjSpec:
+    """The arm with the tool in its gripper and the cover's attachment on it."""
     spec = mujoco.MjSpec.from_file(str(ARM_XML))
     tool = mujoco.MjSpec.from_file(str(TOOL_XML))
     spec.attach(tool, site=spec.site(TOOL_FRAME_SITE), prefix="tool:")
@@ -320,8 +321,8 @@ def _robot_spec(attachment: Attachment | None, torso_lift: float) -> mujoco.MjSp
             element.name = element.name.removeprefix("tool:")
     for sensor in spec.sensors:
         sensor.objname = sensor.objname.removeprefix("tool:")
-    for name, body in _ATTACHMENT_BODIES.items():
-        if name != attachment:
+    for name, body in _COVER_BODIES.items():
+        if name != cover:
             spec.delete(spec.body(body))
     torso = spec.body("torso_lift_link")
     torso.pos = [torso.pos[0], torso.pos[1], SHOULDER_PAN_HEIGHT - BASE_LINK_HEIGHT + torso_lift]
@@ -359,7 +360,7 @@ def build_scene(
     person: str = "training",
     pose: str = "dressing",
     *,
-    attachment: Attachment | Literal["auto"] | None = "auto",
+    cover: Cover | Literal["auto"] = "auto",
     motion: human.Motion | None = None,
     limb_root: np.ndarray | None = None,
     torso_lift: float | None = None,
@@ -367,7 +368,7 @@ def build_scene(
 ) -> Scene:
     """Build the world for a person in a pose, with the arm holding the sensor at `start_pose`.
 
-    attachment: "gown", "washcloth", None, or "auto" (DEFAULT_ATTACHMENT of the pose).
+    cover: "none", "gown" (the sleeve), "wet_cloth" (the washcloth) or "auto" (DEFAULT_COVER of the pose).
     limb_root: world <- limb-root transform (4x4); default `limb_root_transform(person, pose)`.
     torso_lift: metres in TORSO_LIFT_RANGE; default the pose's Placement.
     start_height: sensor height (m) above the limb at `start_pose`, where inverse kinematics
@@ -376,10 +377,10 @@ def build_scene(
     subject = human.get_person(person)
     if pose not in human.POSES:
         raise ValueError(f"unknown pose {pose!r}; expected one of {human.POSES}")
-    if attachment == "auto":
-        attachment = DEFAULT_ATTACHMENT[pose]
-    if attachment is not None and attachment not in ATTACHMENTS:
-        raise ValueError(f"unknown attachment {attachment!r}; expected one of {ATTACHMENTS} or None")
+    if cover == "auto":
+        cover = DEFAULT_COVER[pose]
+    if cover not in COVERS:
+        raise ValueError(f"unknown cover {cover!r}; expected one of {COVERS} or 'auto'")
     lift = PLACEMENTS[pose].torso_lift if torso_lift is None else float(torso_lift)
     if not TORSO_LIFT_RANGE[0] <= lift <= TORSO_LIFT_RANGE[1]:
         raise ValueError(f"torso_lift must be in {TORSO_LIFT_RANGE} m, got {lift}")
@@ -387,11 +388,11 @@ def build_scene(
     if root.shape != (4, 4) or not np.all(np.isfinite(root)) or not np.allclose(root[3], [0, 0, 0, 1]):
         raise ValueError("limb_root must be a finite 4x4 homogeneous transform")
 
-    spec = _robot_spec(attachment, lift)
+    spec = _robot_spec(cover, lift)
     spec.option.timestep = TIMESTEP
     _add_limb(spec, human.limb_capsules(subject, pose, 0.0, motion))
     _add_room(spec)
-    scene = Scene(spec.compile(), subject, pose, attachment, motion, root)
+    scene = Scene(spec.compile(), subject, pose, cover, motion, root)
 
     result = solve_ik(scene.model, start_pose(scene.limb_capsules_world(0.0), pose, start_height))
     if not result.converged:
