@@ -9,10 +9,19 @@ The library reports through `logging` under the "capsim" logger (e.g. a force st
 warning from `capsim.world.control`) and prints nothing: the logger has a `NullHandler`, so its
 records reach the terminal only where the application configures logging
 (`logging.basicConfig()`, or a handler on "capsim").
+
+The public API is re-exported lazily (PEP 562), so `import capsim` stays light:
+
+==================== =============================== ============================================
+`capacitance_matrix` `capsim.sensing.electrostatics` Maxwell matrix of conductors (trimesh), farads
+`Sensor`             `capsim.sensing.sensor`         the paper's sensor: electrodes, capacitance
+`load_dataset`       `capsim.learning.dataset.load`  a collected dataset: windows, labels, meta
+==================== =============================== ============================================
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.abc
 import importlib.machinery
 import logging
@@ -21,6 +30,26 @@ import sys
 __version__ = "0.1.0"
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+_PUBLIC = {
+    "capacitance_matrix": ("capsim.sensing.electrostatics", "capacitance_matrix"),
+    "Sensor": ("capsim.sensing.sensor", "Sensor"),
+    "load_dataset": ("capsim.learning.dataset", "load"),
+}
+__all__ = ["ENVIRONMENTS", "Sensor", "capacitance_matrix", "load_dataset", "register_envs"]
+
+
+def __getattr__(name: str):
+    """The public API, imported on first use."""
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'capsim' has no attribute {name!r}")
+    module, attribute = _PUBLIC[name]
+    return getattr(importlib.import_module(module), attribute)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
+
 
 ENVIRONMENTS = {"capsim/Dressing-v0": "dressing", "capsim/Bathing-v0": "bathing"}
 """Gymnasium environment ids and their task (`capsim.loop.envs.ContourEnv`)."""
