@@ -296,3 +296,20 @@ def test_clamped_clears_a_limb_pressing_on_the_plate_edge():
     assert after[0] == pytest.approx(SENSOR_CLEARANCE, abs=1e-9)  # the smallest shift that clears it
     assert np.array_equal(out[1], capsules[1])  # a clear sample is left alone
     assert np.allclose(out[..., [0, 1, 3, 4, 6]], capsules[..., [0, 1, 3, 4, 6]])  # moved along -z only
+
+
+def test_a_damaged_fast_path_is_one_line_and_status_2(tmp_path, monkeypatch, capsys):
+    from capsim import resources as package_files
+    from capsim.sensing.fastpath import surrogate
+
+    damaged = tmp_path / "fastpath_bare.npz"
+    damaged.write_bytes(surrogate.surrogate_path("bare").read_bytes()[:50_000])
+    monkeypatch.setattr(package_files, "fastpath_file", lambda geometry: damaged)
+    surrogate.shipped_surrogate.cache_clear()
+    try:
+        assert collect.main(["--out", str(tmp_path / "data"), "--iterations", "2"]) == 2
+    finally:
+        surrogate.shipped_surrogate.cache_clear()
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{damaged} is not a readable fast-path file" in err and "fastpath_fit" in err
+    assert not (tmp_path / "data").exists()

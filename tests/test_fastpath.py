@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from capsim import resources
 from capsim.fastpath_fit import mirror
 from capsim.sensing import layout, limb_poses, reference
 from capsim.sensing.fastpath import features
@@ -234,3 +235,43 @@ def test_fit_is_the_same_on_one_or_two_workers():
     for a, b in zip(one.members, two.members):
         for (wa, ba), (wb, bb) in zip(a, b):
             assert np.array_equal(wa, wb) and np.array_equal(ba, bb)
+
+
+@pytest.fixture
+def shipped_copy(tmp_path, monkeypatch):
+    """The package's fast paths read from a copy in tmp_path (to damage), the cache cleared around."""
+    for geometry in ("bare", "cloth"):
+        for suffix in (".npz", ".json"):
+            source = fastpath.surrogate_path(geometry).with_suffix(suffix)
+            (tmp_path / source.name).write_bytes(source.read_bytes())
+    monkeypatch.setattr(resources, "fastpath_file", lambda geometry: tmp_path / f"fastpath_{geometry}.npz")
+    fastpath.shipped_surrogate.cache_clear()
+    yield tmp_path / "fastpath_bare.npz"
+    fastpath.shipped_surrogate.cache_clear()
+
+
+def _damaged(path: Path, damage: str) -> None:
+    raw = bytearray(path.read_bytes())
+    if damage == "truncated":
+        raw = raw[: len(raw) // 2]
+    elif damage == "random_middle":
+        middle = len(raw) // 2
+        raw[middle:middle + 4096] = np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    elif damage == "not_npz":
+        raw = bytearray(b"weights" * 100)
+    else:  # arrays of Python objects, which allow_pickle=False refuses
+        with np.load(path, allow_pickle=False) as data:
+            arrays = dict(data)
+        arrays["input_mean"] = np.array([{"a": 1}], dtype=object)
+        np.savez(path, **arrays)
+        return
+    path.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("damage", ["truncated", "random_middle", "not_npz", "objects"])
+def test_a_damaged_fast_path_file_is_one_clear_error(shipped_copy, damage):
+    _damaged(shipped_copy, damage)
+    with pytest.raises(ValueError, match="fastpath_bare.npz is not a readable fast-path file .*fastpath_fit") as error:
+        Sensor().capacitance(np.zeros((0, 7)))
+    assert "\n" not in str(error.value)
+    assert Sensor(cover="wet_cloth").capacitance(np.zeros((0, 7))).shape == (6,)  # the other file still reads

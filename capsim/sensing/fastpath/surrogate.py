@@ -26,8 +26,11 @@ datasets record, are unchanged).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
+import zipfile
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -147,7 +150,20 @@ class Surrogate:
     @classmethod
     def load(cls, path) -> "Surrogate":
         """Read a surrogate written by `save`; its `fitted_with` from the file, else from a sidecar
-        `<name>.json` ({"npz_sha256": ..., "fitted_with": {...}}) that names this file's sha256."""
+        `<name>.json` ({"npz_sha256": ..., "fitted_with": {...}}) that names this file's sha256.
+        A damaged, truncated or foreign file is a ValueError of one line naming it."""
+        try:
+            return cls._read(path)
+        except FileNotFoundError:
+            raise
+        except (OSError, EOFError, KeyError, ValueError, AttributeError, TypeError, zipfile.BadZipFile,
+                zlib.error) as error:
+            reason = " ".join(str(error).split()) or type(error).__name__
+            raise ValueError(f"{path} is not a readable fast-path file ({reason}); reinstall capsim, or refit it "
+                             "with python -m capsim.fastpath_fit") from None
+
+    @classmethod
+    def _read(cls, path) -> "Surrogate":
         with open(path, "rb") as handle:
             raw = handle.read()
         fitted_with = None
@@ -156,8 +172,6 @@ class Surrogate:
             record = json.loads(sidecar.read_text())
             if record.get("npz_sha256") == hashlib.sha256(raw).hexdigest():
                 fitted_with = record["fitted_with"]
-        import io
-
         with np.load(io.BytesIO(raw), allow_pickle=False) as data:
             if "fitted_with" in data.files:
                 fitted_with = json.loads(str(data["fitted_with"]))
