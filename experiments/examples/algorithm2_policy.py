@@ -5,8 +5,11 @@ observation (the 50 x 6 reading window) to y_hat and the paper's PD law gives th
         [--estimator model|ground-truth] [--model assets/estimator_gown.pt] [--seed 0]
 
 With --estimator ground-truth the policy reads the true label from `info` instead (no model
-needed). The environment applies actions at y_hat = 0 (a step of the sensor frame), as the
-Follower does for small y_hat; the PD law and its gains are those of capsim.evaluate.
+needed). The policy hands the env its y_hat with each action (`ContourEnv.step(action, estimate)`),
+so the step is Algorithm 2's and the episode is `python -m capsim.evaluate`'s trial 0 of
+participant1 at the same --seed (`capsim.loop.envs`: seeds). (The env's sensor-fault monitor is
+not calibrated on the model's training range, so with the model the two part where that check
+would trip.)
 """
 
 from __future__ import annotations
@@ -15,12 +18,12 @@ import argparse
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 
+import capsim.loop.envs  # noqa: F401  (registers the environments)
+from capsim import resources
+from capsim.learning.estimators import GroundTruth, Model
 from capsim.learning.network import load_estimator
-from capsim.loop.envs import run_episode  # importing registers the environments
-from capsim.loop.policy import ContourPolicy, GroundTruth, Model
-from capsim.loop.trial import SCENARIOS
+from capsim.loop.policy import ContourPolicy
 
 
 def main() -> None:
@@ -31,22 +34,23 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None, help="checkpoint (default the shipped one)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    env = gym.make(args.env, **({"motion": args.motion} if "Dressing" in args.env else {}))
-    scenario = env.unwrapped.scenario
+    # The env itself: gymnasium's wrappers pass step() the action alone.
+    env = gym.make(args.env, **({"motion": args.motion} if "Dressing" in args.env else {})).unwrapped
+    scenario = env.scenario
+    cover = scenario.task.cover
     if args.estimator == "model":
-        default = Path(__file__).resolve().parents[2] / "assets" / f"estimator_{scenario.cover}.pt"
-        estimator = Model(load_estimator(args.model or default, expect_sensor={"cover": scenario.cover}))
+        estimator = Model(load_estimator(args.model or resources.model_file(cover), expect_sensor={"cover": cover}))
     else:
         estimator = GroundTruth()
-    policy = ContourPolicy(estimator, SCENARIOS[scenario.name].gains, scenario.desired)
-
-    def act(observation: np.ndarray, info: dict) -> np.ndarray:
-        action, _ = policy(observation, info["label"])
-        return np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
-
-    steps, total, info = run_episode(env, act, args.seed)
+    policy = ContourPolicy(estimator, scenario.gains, scenario.task.desired)
+    observation, info = env.reset(seed=args.seed)
+    steps, total, done = 0, 0.0, False
+    while not done:
+        action, estimate = policy(observation, info["label"])
+        observation, reward, terminated, truncated, info = env.step(action, estimate=estimate)
+        steps, total, done = steps + 1, total + reward, terminated or truncated
     print(f"{args.env} ({scenario.name}, {estimator.name}): {steps} steps ({steps / 10:.1f} s), return {total:.3f}, "
-          f"stopped by {info['stop']}, progress {100 * info['progress']:.1f} cm")
+          f"stopped by {info['stop']}, success {info['success']}, progress {100 * info['progress']:.1f} cm")
 
 
 if __name__ == "__main__":
