@@ -1,10 +1,15 @@
-"""Atomic file writes: a file is either complete or absent, never half written.
+"""File I/O shared by every wing: atomic writes, and .npz reads that refuse pickles.
+
+Atomic file writes: a file is either complete or absent, never half written.
 
 A write goes to a temporary file beside its target (`.NAME.XXXXXXXX.tmp`; recordings use
 `.partial`) and is renamed into place; `atomic_write_set` renames several only once all of them
 are written. A failed or interrupted write removes its temporary file; a process killed
 mid-write leaves it, and `remove_temporary_files` (a folder) or `remove_temporaries_of` (one
 target) clears it at the start of the next run. A failed write raises OSError naming its target.
+
+`load_arrays` reads an .npz file with allow_pickle=False and turns whatever a damaged, truncated
+or foreign file raises into one ValueError with a one-line reason.
 """
 
 from __future__ import annotations
@@ -14,13 +19,15 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Callable, Mapping
+import zipfile
+import zlib
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["TEMPORARY_SUFFIXES", "atomic_savez", "atomic_torch_save", "atomic_write_json", "atomic_write_set",
-           "atomic_write_text", "atomic_write_with", "json_text", "remove_temporaries_of", "remove_temporary_files", "torch_bytes"]
+           "atomic_write_text", "atomic_write_with", "json_text", "load_arrays", "remove_temporaries_of", "remove_temporary_files", "torch_bytes"]
 
 Writer = Callable[[io.BufferedWriter], object]
 
@@ -130,3 +137,21 @@ def remove_temporaries_of(path) -> list[Path]:
     for tmp in found:
         tmp.unlink(missing_ok=True)
     return found
+
+
+def load_arrays(source, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an .npz file (a path or a binary file object): all of them, or `keys`. Pickled
+    objects are refused unread (allow_pickle=False). A damaged, truncated or foreign file, or one
+    without a key, is a ValueError whose message is the reason in one line; FileNotFoundError
+    where there is no file."""
+    try:
+        with np.load(source, allow_pickle=False) as data:
+            return {key: data[key] for key in (data.files if keys is None else keys)}
+    except FileNotFoundError:
+        raise
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error) as error:
+        if "pickle" in str(error):  # numpy's advice to allow pickles is not repeated
+            raise ValueError("it holds pickled Python objects, refused unread") from None
+        if isinstance(error, KeyError):
+            raise ValueError(f"it has no array {error}") from None
+        raise ValueError(" ".join(str(error).split()) or type(error).__name__) from None

@@ -2,6 +2,7 @@
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -175,7 +176,8 @@ def test_missing_and_incomplete_datasets(tmp_path):
         load(directory)
 
 
-@pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong_arrays", "bad_meta"])
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong_arrays", "bad_meta", "random_middle", "pickle",
+                                    "objects"])
 def test_corrupt_files_are_reported(data_dir, damage):
     part = data_dir / "shin" / "000005-000010.npz"
     if damage == "truncate":
@@ -184,15 +186,29 @@ def test_corrupt_files_are_reported(data_dir, damage):
         part.write_bytes(b"not a zip file at all")
     elif damage == "wrong_arrays":
         np.savez(part, readings=np.zeros((3, 6), np.uint16))
+    elif damage == "random_middle":
+        raw = bytearray(part.read_bytes())
+        middle = len(raw) // 2
+        raw[middle:middle + 256] = np.random.default_rng(0).integers(0, 256, 256, dtype=np.uint8).tobytes()
+        part.write_bytes(bytes(raw))
+    elif damage == "pickle":
+        part.write_bytes(pickle.dumps({"readings": np.zeros((3, 6), np.uint16)}))
+    elif damage == "objects":
+        with np.load(part, allow_pickle=False) as stored:
+            arrays = dict(stored)
+        np.savez(part, **{**arrays, "labels": np.array([None] * len(arrays["labels"]), dtype=object)})
     else:
         (data_dir / "meta.json").write_text(json.dumps({"format": dataset.FORMAT, "window": "fifty"}))
-    with pytest.raises(ValueError, match="meta.json" if damage == "bad_meta" else "corrupt dataset file .*shin"):
+    with pytest.raises(ValueError, match="meta.json" if damage == "bad_meta" else "corrupt dataset file .*shin") as error:
         load(data_dir)
+    assert "\n" not in str(error.value) and "allow_pickle" not in str(error.value)
+    if damage in ("pickle", "objects"):
+        assert "pickled Python objects, refused unread" in str(error.value)
 
 
 def test_inconsistent_shapes_are_reported(data_dir):
     part = data_dir / "wrist" / "000000-000005.npz"
-    with np.load(part) as stored:
+    with np.load(part, allow_pickle=False) as stored:
         arrays = dict(stored)
     arrays["labels"] = arrays["labels"][:-1]
     np.savez(part, **arrays)

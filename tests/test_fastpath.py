@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from capsim import resources
-from capsim.fastpath_fit import mirror
 from capsim.sensing import layout, limb_poses, reference
 from capsim.sensing.fastpath import features
 from capsim.sensing.fastpath import surrogate as fastpath
+from capsim.sensing.fastpath.fitting import mirror
 from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
 from capsim.sensing.layout import Resolution
 from capsim.sensing.sensor import Sensor
@@ -60,8 +60,12 @@ def test_cloth_features_follow_the_reference_contact_rule():
 def test_torch_circuit_is_the_sensor_circuit():
     import torch
 
-    from capsim.fastpath_fit import ReadingsLoss, circuit_readings, decode_torch
     from capsim.sensing.circuit import measure
+    from capsim.sensing.fastpath.fitting import (
+        ReadingsLoss,
+        circuit_readings,
+        decode_torch,
+    )
 
     poses = load_poses(VALIDATION / "fastpath_validation_cloth")
     sensor = geometry_sensor("cloth")
@@ -224,7 +228,7 @@ def test_fast_increase_is_monotonic_in_gap():
 def test_fit_is_the_same_on_one_or_two_workers():
     from dataclasses import replace
 
-    from capsim.fastpath_fit import fit
+    from capsim.sensing.fastpath.fitting import fit
 
     poses = load_poses(VALIDATION / "fastpath_validation_cloth")
     few = replace(poses, capsules=poses.capsules[:8], maxwell=poses.maxwell[:8], grounded=poses.grounded[:8],
@@ -275,3 +279,33 @@ def test_a_damaged_fast_path_file_is_one_clear_error(shipped_copy, damage):
         Sensor().capacitance(np.zeros((0, 7)))
     assert "\n" not in str(error.value)
     assert Sensor(cover="wet_cloth").capacitance(np.zeros((0, 7))).shape == (6,)  # the other file still reads
+
+
+@pytest.mark.parametrize("damage", ["pickle", "objects", "truncated"])
+def test_fastpath_fit_refuses_a_damaged_pose_file_in_one_line(tmp_path, capsys, damage):
+    import pickle
+
+    from capsim import fastpath_fit
+
+    data = tmp_path / "poses"
+    data.mkdir()
+    source = VALIDATION / "fastpath_validation_bare"
+    for name in ("free_space.npz", "chunk_00000.npz"):
+        (data / name).write_bytes((source / name).read_bytes())
+    chunk = data / "chunk_00000.npz"
+    if damage == "pickle":
+        chunk.write_bytes(pickle.dumps({"capsules": np.zeros((8, 2, 7))}))
+    elif damage == "objects":
+        with np.load(chunk, allow_pickle=False) as stored:
+            arrays = dict(stored)
+        arrays["capsules"] = np.array([None] * 8, dtype=object)
+        np.savez(chunk, **arrays)
+    else:
+        chunk.write_bytes(chunk.read_bytes()[:1000])
+    argv = ["--data", str(data), "--samples", "8", "--workers", "1", "--members", "1", "--epochs", "1",
+            "--out", str(tmp_path / "fast.npz")]
+    assert fastpath_fit.main(argv) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line and not line.startswith("reference solves")]
+    assert len(lines) == 1 and lines[0].startswith("python -m capsim.fastpath_fit: error: "), lines
+    assert f"{chunk} is not a readable file of solved poses" in lines[0] and "allow_pickle" not in lines[0]
+    assert not (tmp_path / "fast.npz").exists()

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import re
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -353,12 +352,11 @@ def _read_meta(path: Path) -> dict:
 
 def _read_part(path: Path, a: int, b: int) -> dict:
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if set(data.files) != _KEYS:
-                raise ValueError(f"expected arrays {sorted(_KEYS)}, found {sorted(data.files)}")
-            arrays = {key: data[key] for key in _KEYS}
-    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as error:
+        arrays = fileio.load_arrays(path)
+    except (OSError, ValueError) as error:
         raise ValueError(f"corrupt dataset file {path}: {error}") from None
+    if set(arrays) != _KEYS:
+        raise ValueError(f"corrupt dataset file {path}: expected arrays {sorted(_KEYS)}, found {sorted(arrays)}")
     if arrays["readings"].dtype != np.uint16:
         raise ValueError(f"corrupt dataset file {path}: readings must be uint16, got {arrays['readings'].dtype}")
     return _checked_part(*(arrays[k] for k in ("readings", "labels", "iteration", "targets", "speeds")), a, b,

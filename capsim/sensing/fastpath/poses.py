@@ -111,20 +111,30 @@ class PoseSet:
     """The electrodes' network in free space."""
 
 
+def _read(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The arrays `keys` of a pose file; ValueError of one line naming it."""
+    try:
+        return fileio.load_arrays(path, keys)
+    except FileNotFoundError:
+        raise
+    except ValueError as error:
+        raise ValueError(f"{path} is not a readable file of solved poses ({error}); delete it, and the same "
+                         "command solves it again") from None
+
+
 def load_poses(folder: Path) -> PoseSet:
-    """Read every chunk of a folder written by `generate`."""
+    """Read every chunk of a folder written by `generate`; a damaged or foreign file is a ValueError."""
     files = sorted(Path(folder).glob("chunk_*.npz"))
     if not files:
         raise FileNotFoundError(f"no solved poses in {folder}")
     capsules, maxwell, grounded, floating, kind = [], [], [], [], []
     for f in files:
-        with np.load(f, allow_pickle=False) as d:
-            capsules += [c[:n] for c, n in zip(d["capsules"], d["count"])]
-            maxwell.append(d["maxwell"])
-            grounded.append(d["grounded"])
-            floating.append(d["floating"])
-            kind.append(d["kind"])
-    with np.load(Path(folder) / "free_space.npz", allow_pickle=False) as d:
-        free = d["maxwell"]
+        d = _read(f, ("capsules", "count", "maxwell", "grounded", "floating", "kind"))
+        capsules += [c[:n] for c, n in zip(d["capsules"], d["count"])]
+        maxwell.append(d["maxwell"])
+        grounded.append(d["grounded"])
+        floating.append(d["floating"])
+        kind.append(d["kind"])
+    free = _read(Path(folder) / "free_space.npz", ("maxwell",))["maxwell"]
     return PoseSet(capsules, np.concatenate(maxwell), np.concatenate(grounded), np.concatenate(floating),
                    np.concatenate(kind), free)

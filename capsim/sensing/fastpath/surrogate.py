@@ -29,15 +29,13 @@ import hashlib
 import io
 import json
 import math
-import zipfile
-import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
 
-from capsim import resources
+from capsim import fileio, resources
 from capsim.geometry import capsule_distance
 from capsim.sensing import layout
 from capsim.sensing.circuit import circuit_loading, loaded_readings, measure
@@ -132,8 +130,6 @@ class Surrogate:
 
     def save(self, path) -> None:
         """Write the surrogate to an .npz file (atomically)."""
-        from capsim.fileio import atomic_savez
-
         arrays = {
             "input_mean": self.input_mean, "input_std": self.input_std,
             "output_mean": self.output_mean, "output_std": self.output_std,
@@ -145,7 +141,7 @@ class Surrogate:
         for m, layers in enumerate(self.members):
             for i, (w, b) in enumerate(layers):
                 arrays[f"w{m}_{i}"], arrays[f"b{m}_{i}"] = w, b
-        atomic_savez(path, **arrays)
+        fileio.atomic_savez(path, **arrays)
 
     @classmethod
     def load(cls, path) -> "Surrogate":
@@ -156,8 +152,7 @@ class Surrogate:
             return cls._read(path)
         except FileNotFoundError:
             raise
-        except (OSError, EOFError, KeyError, ValueError, AttributeError, TypeError, zipfile.BadZipFile,
-                zlib.error) as error:
+        except (OSError, ValueError, KeyError, AttributeError, TypeError) as error:
             reason = " ".join(str(error).split()) or type(error).__name__
             raise ValueError(f"{path} is not a readable fast-path file ({reason}); reinstall capsim, or refit it "
                              "with python -m capsim.fastpath_fit") from None
@@ -172,15 +167,15 @@ class Surrogate:
             record = json.loads(sidecar.read_text())
             if record.get("npz_sha256") == hashlib.sha256(raw).hexdigest():
                 fitted_with = record["fitted_with"]
-        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
-            if "fitted_with" in data.files:
-                fitted_with = json.loads(str(data["fitted_with"]))
-            n_members, n_layers = (int(v) for v in data["shape"])
-            members = tuple(
-                tuple((data[f"w{m}_{i}"], data[f"b{m}_{i}"]) for i in range(n_layers)) for m in range(n_members)
-            )
-            return cls(data["input_mean"], data["input_std"], data["output_mean"], data["output_std"],
-                       members, data["free_space"], fitted_with)
+        data = fileio.load_arrays(io.BytesIO(raw))
+        if "fitted_with" in data:
+            fitted_with = json.loads(str(data["fitted_with"]))
+        n_members, n_layers = (int(v) for v in data["shape"])
+        members = tuple(
+            tuple((data[f"w{m}_{i}"], data[f"b{m}_{i}"]) for i in range(n_layers)) for m in range(n_members)
+        )
+        return cls(data["input_mean"], data["input_std"], data["output_mean"], data["output_std"],
+                   members, data["free_space"], fitted_with)
 
 
 def geometry_name(cover: str) -> str:
