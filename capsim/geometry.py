@@ -132,6 +132,14 @@ def capsules_to_parent(capsules: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return out
 
 
+def rigid_inverse(pose: np.ndarray) -> np.ndarray:
+    """The inverse (4, 4) of a rigid transform `pose` (4, 4): [R^T | -R^T t]."""
+    inverse = np.eye(4)
+    inverse[:3, :3] = pose[:3, :3].T
+    inverse[:3, 3] = -pose[:3, :3].T @ pose[:3, 3]
+    return inverse
+
+
 def label_pose(y: np.ndarray) -> np.ndarray:
     """L(y) (..., 4, 4): the sensor at label-space points y (..., 4) = (p_y, p_z, theta_y,
     theta_z) in the limb location's frame, [Ry(theta_y) Rz(theta_z) | (0, p_y, p_z)]."""

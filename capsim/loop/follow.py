@@ -62,7 +62,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ, WINDOW
-from capsim.geometry import capsules_in_frame, label_pose
+from capsim.geometry import capsules_in_frame, label_pose, rigid_inverse
 from capsim.learning.collection import clamped
 from capsim.loop.faults import Fault, Jerk, SensorFaults
 from capsim.loop.monitor import Detection, SensorMonitor
@@ -143,11 +143,7 @@ def level(pose: np.ndarray) -> np.ndarray:
 def step_transform(estimate: np.ndarray, action: np.ndarray) -> np.ndarray:
     """D = L(y_hat)^-1 L(y_hat + u) (4, 4): the action as a motion of the sensor frame."""
     estimate, action = np.asarray(estimate, dtype=float), np.asarray(action, dtype=float)
-    start = label_pose(estimate)
-    inverse = np.eye(4)
-    inverse[:3, :3] = start[:3, :3].T
-    inverse[:3, 3] = -start[:3, :3].T @ start[:3, 3]
-    return inverse @ label_pose(estimate + action)
+    return rigid_inverse(label_pose(estimate)) @ label_pose(estimate + action)
 
 
 class Follower:

@@ -47,7 +47,7 @@ import rerun.blueprint as rrb
 from capsim.constants import LABEL_NAMES
 from capsim.sensing.layout import ELECTRODE_SIZE, electrode_centers
 
-__all__ = ["LABEL_NAMES", "Recorder"]
+__all__ = ["Recorder"]
 
 ELECTRODE_CENTERS = electrode_centers()  # sensor frame, row-major: readings/e<i> is electrode i
 ELECTRODE_THICKNESS = 0.001  # drawn thickness of the copper (m)
@@ -69,13 +69,11 @@ def _xyzw(wxyz: np.ndarray) -> rr.Quaternion:
     return rr.Quaternion(xyzw=[wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
 
 
-def _z_to(direction: np.ndarray) -> list[float]:
-    """Quaternion (x, y, z, w) rotating +z onto the unit vector `direction`."""
-    dx, dy, dz = direction
-    if dz < -1.0 + 1e-12:
-        return [1.0, 0.0, 0.0, 0.0]
-    q = np.array([-dy, dx, 0.0, 1.0 + dz])
-    return list(q / np.linalg.norm(q))
+def _z_to(direction: np.ndarray) -> rr.Quaternion:
+    """The rotation of +z onto the unit vector `direction` (`mujoco.mju_quatZ2Vec`)."""
+    wxyz = np.empty(4)
+    mujoco.mju_quatZ2Vec(wxyz, np.asarray(direction, dtype=float))
+    return _xyzw(wxyz)
 
 
 def _vector(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
