@@ -56,19 +56,27 @@ def _staged(path: Path, write: Writer) -> Path:
     return Path(tmp)
 
 
-def atomic_write_set(writers: Mapping[str | Path, Writer]) -> None:
-    """Write several files as a set: each write(handle) goes to a temporary file beside its
-    target, and only once every one has succeeded are they renamed into place. If any fails (a
-    full disk) or is interrupted, the temporary files are removed and no target is touched."""
+def atomic_write_set(files: Mapping[str | Path, bytes | str | Writer]) -> None:
+    """Write several files as a set, each given as its bytes, its text or a write(handle): each goes
+    to a temporary file beside its target, and only once every one is written are they renamed
+    into place. If any fails (a full disk) or is interrupted, the temporary files are removed and
+    no target is touched."""
     staged: list[tuple[Path, Path]] = []
     try:
-        for path, write in writers.items():
-            staged.append((_staged(Path(path), write), Path(path)))
+        for path, content in files.items():
+            staged.append((_staged(Path(path), _writer(content)), Path(path)))
         for tmp, path in staged:
             os.replace(tmp, path)
     finally:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
+
+
+def _writer(content: bytes | str | Writer) -> Writer:
+    if callable(content):
+        return content
+    data = content.encode() if isinstance(content, str) else content
+    return lambda handle: handle.write(data)
 
 
 def atomic_write_with(path, write: Writer) -> None:
@@ -83,7 +91,7 @@ def atomic_savez(path, **arrays: np.ndarray) -> None:
 
 def atomic_write_text(path, text: str) -> None:
     """Write text to `path` atomically."""
-    atomic_write_with(path, lambda handle: handle.write(text.encode()))
+    atomic_write_set({path: text})
 
 
 def json_text(obj) -> str:
@@ -108,8 +116,7 @@ def torch_bytes(obj) -> bytes:
 
 def atomic_torch_save(path, obj) -> None:
     """torch.save of obj to `path` atomically; a failed write is a plain OSError naming `path`."""
-    data = torch_bytes(obj)
-    atomic_write_with(path, lambda handle: handle.write(data))
+    atomic_write_set({path: torch_bytes(obj)})
 
 
 TEMPORARY_SUFFIXES = (".tmp", ".partial")

@@ -27,7 +27,13 @@ from capsim.learning.network import (
     load_estimator,
     make_network,
 )
-from capsim.learning.training import Recipe, errors, progress_path, run_training, split_by_trajectory
+from capsim.learning.training import (
+    Recipe,
+    errors,
+    progress_path,
+    run_training,
+    split_by_trajectory,
+)
 from capsim.train import TrainArgs, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,19 +202,19 @@ def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
     whole = torch.load(tmp_path / "whole.pt", weights_only=True)
     assert not progress_path(tmp_path / "whole.pt").exists()
 
-    save = fileio.atomic_write_with
+    save = fileio.atomic_torch_save
     saved: list[Path] = []
 
-    def save_then_stop(path, write):
-        save(path, write)
+    def save_then_stop(path, obj):
+        save(path, obj)
         saved.append(Path(path))
         if Path(path) == progress_path(tmp_path / "resumed.pt") and len(saved) == 2:
             raise KeyboardInterrupt  # killed after its second epoch
 
-    monkeypatch.setattr(fileio, "atomic_write_with", save_then_stop)
+    monkeypatch.setattr(fileio, "atomic_torch_save", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
         run_training(data, tmp_path / "resumed.pt", Recipe(epochs=3))
-    monkeypatch.setattr(fileio, "atomic_write_with", save)
+    monkeypatch.setattr(fileio, "atomic_torch_save", save)
     assert not (tmp_path / "resumed.pt").exists() and progress_path(tmp_path / "resumed.pt").is_file()
     with pytest.raises(ValueError, match="other data or flags"):
         run_training(data, tmp_path / "resumed.pt", Recipe(epochs=3, seed=1))

@@ -384,12 +384,8 @@ def _run(data_path: Path, out: Path, recipe: Recipe, eval_data: tuple[Path, ...]
         "baseline": asdict(estimator.baseline),
         "evaluations": evaluations,
     }
-    contents = (fileio.torch_bytes(estimator.checkpoint()), fileio.json_text(result).encode(), _markdown(result).encode(),
+    contents = (fileio.torch_bytes(estimator.checkpoint()), fileio.json_text(result), _markdown(result),
                 _plot(record["loss_curve"]))
-    fileio.atomic_write_set({path: _writer(content) for path, content in zip(files, contents)})
+    fileio.atomic_write_set(dict(zip(files, contents)))
     progress.unlink(missing_ok=True)
     return result
-
-
-def _writer(content: bytes) -> Callable:
-    return lambda handle: handle.write(content)
