@@ -3,6 +3,11 @@ carry docstrings; `build_parser` turns the fields into flags and the docstrings 
 `run_command` parses, builds the dataclass, runs the command and maps its errors to exit
 status 2 with one line on stderr.
 
+The field docstrings are read by docstring_parser (`parse_from_object`, the attribute
+docstrings of a class). The flags are argparse's, so that a bad flag or value is argparse's one
+line "PROG: error: ..." with status 2: tyro, which reads field docstrings too, reports them as a
+framed block of several lines, and one line only through a private, unstable hook.
+
     @dataclass
     class Args:
         data: Path
@@ -22,16 +27,15 @@ dataclass's ``__post_init__``, raising `capsim.errors.ConfigurationError`.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
 import sys
-import textwrap
 import types
 import typing
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from pathlib import Path
+
+import docstring_parser
 
 from capsim.errors import ConfigurationError
 
@@ -49,10 +53,9 @@ class Parser(argparse.ArgumentParser):
 @lru_cache(maxsize=None)
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring written under each field of a dataclass, whitespace collapsed."""
-    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
-    return {a.target.id: " ".join(b.value.value.split()) for a, b in zip(body, body[1:])
-            if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-            and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str)}
+    fields = {f.name for f in dataclasses.fields(cls)}
+    return {p.arg_name: " ".join(p.description.split()) for p in docstring_parser.parse_from_object(cls).params
+            if p.arg_name in fields and p.description}
 
 
 def _flag(name: str) -> str:

@@ -5,7 +5,7 @@ Scenarios (`capsim.loop.trial.SCENARIOS`), each run for participants x seeded tr
 -arm. `capsim.loop.trial` defines them, the success rules and the metrics. A scenario averages its
 trials (a trial counts once; std_distance_cm pools every sample).
 
-World parameters (`capsim.loop.trial.World`, each default sourced where it is defined):
+World parameters (`capsim.loop.task.World`, each default sourced where it is defined):
 --motion-period (the arm motion's speed), --drift-pin and --drift-gain (the readout's drifts),
 --sleeve-radius (the gown's opening) and --loop-off NAME (an ablation of the loop's additions to
 the paper's law: anti_windup, rate_filter, limit_to_range).
@@ -22,9 +22,11 @@ faults_detected (trials in which it flagged a fault), detection_latency_s and pe
 
 Outputs in --out: results.json ({"scenarios": {NAME: {"trials", "successes", ...}}, and
 "baselines": {ESTIMATOR: {"scenarios": ...}} with --baselines; byte-identical for the same
-command and seed), timings.json (wall times), trials.json (every trial),
+command and seed, whatever --workers), timings.json (wall times), trials.json (every trial),
 results.md (the table beside the paper's numbers), distance.png, tracking.png, force.png, and
-with --record one rerun recording per trial in recordings/ (`rerun FILE.rrd` opens one).
+with --record one rerun recording per trial in recordings/ (`rerun FILE.rrd` opens one). All but
+the recordings are written as a set: on an error while writing them none of this run's remain,
+and an older run's set in --out stays as it was (`capsim.fileio.atomic_write_set`).
 
 Bad input (unknown task or scenario, a missing model or fast path, a model for another window
 size or sensor cover, a bad --fault, --trials over 1000, an --out that is a file or cannot be
@@ -44,14 +46,14 @@ from collections.abc import Sequence
 
 from capsim.cli import run_command
 from capsim.study.evaluation import DESCRIPTION, PROG, Args, evaluate, one_thread
+from capsim.study.report import report
 
 __all__ = ["main"]
 
 
 def _run(args: Args) -> int:
     one_thread()
-    evaluate(args)
-    print((args.out / "results.md").read_text())
+    print(report(evaluate(args)))
     return 0
 
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from capsim import evaluate, resources
+from capsim.learning.estimators import GroundTruth, make_estimator
 from capsim.learning.network import (
     Estimator,
     HeightBaseline,
@@ -15,7 +16,6 @@ from capsim.learning.network import (
     make_network,
 )
 from capsim.loop import trial
-from capsim.loop.policy import GroundTruth
 from capsim.sensing.fastpath import surrogate as fastpath
 from capsim.sensing.meshing import capsule_sdf
 from capsim.sensing.readout import ReadoutConfig
@@ -57,6 +57,7 @@ class _Blind:
     """Claims the sensor touches the limb, so the PD law lifts it until the sleeve snags."""
 
     name = "blind"
+    normalisation = None
 
     def __call__(self, window, truth):
         return np.zeros(4)
@@ -115,9 +116,11 @@ def test_bad_input_is_one_line_and_status_2(argv, message, tmp_path, capsys):
 
 def test_a_model_for_the_window_runs(tmp_path):
     _checkpoint(tmp_path / "model.pt", 50)
-    estimator = evaluation.make_estimator("model", evaluation.Args(task="dressing", model=tmp_path / "model.pt"))
+    estimator = make_estimator("model", model=tmp_path / "model.pt", cover="gown", desired=np.zeros(4))
     assert estimator(np.full((50, 6), 500.0), np.zeros(4)).shape == (4,)
-    baseline = evaluation.make_estimator("baseline", evaluation.Args(task="dressing", model=tmp_path / "model.pt"))
+    assert estimator.normalisation is estimator.network.normalisation
+    baseline = make_estimator("baseline", model=tmp_path / "model.pt", cover="gown", desired=np.zeros(4))
+    assert baseline.normalisation is None
     assert baseline(np.full((50, 6), 500.0), np.zeros(4))[[0, 2, 3]].tolist() == [0.0, 0.0, 0.0]
 
 
@@ -177,3 +180,23 @@ def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["scenarios"][scenario]["trials"] == 1
     assert scenario in capsys.readouterr().out
+
+
+def test_a_run_loads_its_checkpoint_once_and_parses_its_faults_once(tmp_path, monkeypatch):
+    """Validation and every trial share one loaded checkpoint and the Fault objects parsed by Args."""
+    from capsim.learning import estimators
+    from capsim.loop import faults
+
+    _checkpoint(tmp_path / "model.pt", 50)
+    loads, parsed = [], []
+    real_load, real_parse = estimators.load_estimator, faults.parse_fault
+    monkeypatch.setattr(estimators, "load_estimator", lambda *a, **k: loads.append(a[0]) or real_load(*a, **k))
+    monkeypatch.setattr(faults, "parse_fault", lambda text: parsed.append(text) or real_parse(text))
+    estimators._load.cache_clear()
+    args = evaluation.Args(task="dressing", scenarios=("dressing-static",), participants=1, trials=2,
+                           model=tmp_path / "model.pt", baselines=True, fault=("dropout:at=0.5",), out=tmp_path / "out")
+    results = evaluation.evaluate(args, progress=False)
+    assert len(loads) == 1  # model and baseline, validation and 4 trials
+    assert [p for p in parsed if isinstance(p, str)] == ["dropout:at=0.5"]
+    assert results["config"]["fault"] == ["dropout:electrode=1,at=0.5,size=0"]
+    assert json.loads((tmp_path / "out" / "results.json").read_text()) == results

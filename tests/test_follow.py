@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from capsim import constants, geometry
+from capsim.learning.estimators import GroundTruth, OpenLoop
 from capsim.loop import follow
 from capsim.loop import policy as policies
 from capsim.sensing.sensor import Sensor
@@ -43,7 +44,7 @@ def test_level_removes_roll_and_keeps_the_heading():
 
 
 def test_pd_law_uses_the_papers_gains():
-    policy = policies.ContourPolicy(policies.GroundTruth(), policies.STATIC_GAINS, policies.DRESSING_TARGET)
+    policy = policies.ContourPolicy(GroundTruth(), policies.STATIC_GAINS, policies.DRESSING_TARGET)
     first = np.array([0.02, 0.07, 0.1, -0.1])
     u, estimate = policy(np.zeros((50, 6)), first)
     np.testing.assert_array_equal(estimate, first)
@@ -61,8 +62,8 @@ def test_open_loop_commands_nothing():
     # Several calls with different truths: the proportional and the derivative term must both
     # act on the estimate (always y_desired), never on the truth.
     for options in (policies.LoopOptions(), policies.LoopOptions.without(*policies.LOOP_OPTIONS)):
-        policy = policies.ContourPolicy(policies.OpenLoop(policies.BATHING_TARGET), policies.STATIC_GAINS,
-                                      policies.BATHING_TARGET, options=options)
+        policy = policies.ContourPolicy(OpenLoop(policies.BATHING_TARGET), policies.STATIC_GAINS,
+                                        policies.BATHING_TARGET, options=options)
         for truth in ([0.05, 0.2, 0.3, 0.1], [-0.03, 0.0, -0.2, 0.3], [0.0, 0.1, 0.0, 0.0]):
             u, estimate = policy(np.zeros((50, 6)), np.array(truth))
             np.testing.assert_array_equal(u, np.zeros(4))

@@ -1,6 +1,7 @@
 """Process and input hygiene (issue 13): workers end with their parent, bounds are checked before
-anything is written, disk errors and an --out that is a file are one line and status 2, leftover
-temporary files go, results.json is byte-identical for the same command."""
+anything is written, disk errors and an --out that is a file are one line and status 2, results are
+written as a set or not at all, leftover temporary files go, results.json is byte-identical for the
+same command, whatever --workers."""
 
 import errno
 import os
@@ -109,13 +110,41 @@ def test_an_unwritable_out_is_one_line(tmp_path, capsys, monkeypatch, code):
     assert len(lines) == 2 and all(os.strerror(code) in line for line in lines)
 
 
-def test_a_disk_that_fills_up_during_the_run(tmp_path, capsys, monkeypatch):
-    def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+def test_a_disk_that_fills_up_while_the_results_are_written(tmp_path, capsys, monkeypatch):
+    """The first file of the set is written, the second fails: exit 2, one line, and none of this
+    run's files (nor a temporary) remain; an older run's set stays as it was."""
+    out = tmp_path / "out"
+    out.mkdir()
+    older = {name: f"older {name}" for name in ("results.json", "trials.json", "results.md")}
+    for name, text in older.items():
+        (out / name).write_text(text)
+    real, calls = fileio._staged, []
 
-    monkeypatch.setattr(evaluation.fileio, "atomic_write_json", full)
-    assert _evaluate(tmp_path / "out") == 2
-    assert os.strerror(errno.ENOSPC) in capsys.readouterr().err.strip().splitlines()[-1]
+    def fill_up(path, write):
+        calls.append(path.name)
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(path, write)
+
+    monkeypatch.setattr(fileio, "_staged", fill_up)
+    assert _evaluate(out) == 2
+    err = capsys.readouterr().err
+    last = err.splitlines()[-1]  # after the progress bar
+    assert err.count("error") == 1 and last.startswith("python -m capsim.evaluate: error: cannot write the results")
+    assert os.strerror(errno.ENOSPC) in last and calls == ["results.json", "trials.json"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(older)  # no new file, no temporary
+    assert all((out / name).read_text() == text for name, text in older.items())
+
+
+def test_a_new_set_replaces_an_older_one_whole(tmp_path):
+    """A figure of an older run for a scenario not run now goes with the rest of the older set."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "tracking.png").write_text("older")
+    (out / "notes.md").write_text("a user's file")
+    assert _evaluate(out) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(["notes.md", *(set(evaluation.OUTPUTS) - {
+        "tracking.png", "force.png"})])
 
 
 def test_leftovers_go_and_results_are_byte_identical(tmp_path):
@@ -134,6 +163,15 @@ def test_leftovers_go_and_results_are_byte_identical(tmp_path):
     results = __import__("json").loads((a / "results.json").read_text())
     assert results["config"]["fault"] == ["dropout:electrode=1,at=0,size=0", "emi:electrode=all,at=0,size=200,rate=5"]
     assert results["scenarios"]["dressing-static"]["faults_detected"] == 1
+
+
+def test_results_json_does_not_depend_on_the_workers(tmp_path):
+    a, b = tmp_path / "one", tmp_path / "two"
+    assert _evaluate(a, "--trials", "2", "--workers", "1") == 0
+    assert _evaluate(b, "--trials", "2", "--workers", "2") == 0
+    assert (a / "results.json").read_bytes() == (b / "results.json").read_bytes()
+    assert (a / "trials.json").read_bytes() == (b / "trials.json").read_bytes()
+    assert "workers" not in __import__("json").loads((a / "results.json").read_text())["config"]
 
 
 def test_remove_temporary_files(tmp_path):

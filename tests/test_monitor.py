@@ -79,7 +79,7 @@ def gown():
 
 
 def _trial(faults, sensor, scenario="dressing-static"):
-    from capsim.loop.policy import GroundTruth
+    from capsim.learning.estimators import GroundTruth
     from capsim.loop.trial import SCENARIOS, run_trial
 
     return run_trial(SCENARIOS[scenario], "participant1", 0, GroundTruth(), sensor=sensor, faults=faults)["metrics"]
@@ -108,7 +108,7 @@ def test_a_fault_free_trial_trips_nothing(gown):
 
 def test_injection_and_detection_are_logged_in_the_recording(gown, monkeypatch, tmp_path):
     import capsim.loop.record
-    from capsim.loop.policy import GroundTruth
+    from capsim.learning.estimators import GroundTruth
     from capsim.loop.trial import SCENARIOS, run_trial
 
     messages = []

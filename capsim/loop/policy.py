@@ -1,4 +1,4 @@
-"""Algorithm 2's controller: the paper's PD law on an estimator's output, and the estimators.
+"""Algorithm 2's controller: the paper's PD law on an estimator's output.
 
 The `ContourPolicy` maps a reading window to an action: an estimate y_hat = (p_y, p_z,
 theta_y, theta_z) from the window, e = y_desired - y_hat and u = Kp e + Kd de/dt, with the
@@ -26,14 +26,12 @@ for an ablation):
   force predicted one control period ahead from its rate (`capsim.world.control.ForceMonitor`). Off:
   the paper's plain threshold.
 
-Estimators (`PoseEstimator`): `Model` (the trained network), `HeightOnly` (the single-electrode
-baseline), `GroundTruth` (the scene's label: an upper bound) and `OpenLoop` (no sensing).
+The estimators the law runs on (`PoseEstimator`) are in `capsim.learning.estimators`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -44,7 +42,7 @@ from capsim.constants import (
     TARGET_LOW,
     WINDOW,
 )
-from capsim.learning.network import Estimator, HeightBaseline
+from capsim.learning.estimators import PoseEstimator
 
 __all__ = [
     "BATHING_TARGET",
@@ -55,12 +53,7 @@ __all__ = [
     "STATIC_GAINS",
     "ContourPolicy",
     "Gains",
-    "GroundTruth",
-    "HeightOnly",
     "LoopOptions",
-    "Model",
-    "OpenLoop",
-    "PoseEstimator",
 ]
 
 DRESSING_TARGET = np.array([0.0, 0.05, 0.0, 0.0])
@@ -110,61 +103,6 @@ class Gains:
 STATIC_GAINS = Gains(kp=(0.025, 0.025, 0.1, 0.1), kd=(0.0125, 0.0125, 0.025, 0.025))
 MOTION_GAINS = Gains(kp=(0.2, 0.2, 0.1, 0.1), kd=(0.0125, 0.0125, 0.025, 0.025))
 """The paper's gains for the trials with human motion."""
-
-
-class PoseEstimator(Protocol):
-    """Maps a reading window (50, 6) in counts to y_hat (4,); `truth` is the scene's label now,
-    which only the ground-truth estimator looks at."""
-
-    name: str
-
-    def __call__(self, window: np.ndarray, truth: np.ndarray) -> np.ndarray: ...
-
-
-class Model:
-    """The trained network (`capsim.learning.network.Estimator`)."""
-
-    name = "model"
-
-    def __init__(self, estimator: Estimator):
-        self.estimator = estimator
-
-    def __call__(self, window: np.ndarray, truth: np.ndarray) -> np.ndarray:
-        return self.estimator.predict(window)
-
-
-class HeightOnly:
-    """The single-electrode baseline: p_y = theta = 0, p_z from `HeightBaseline`."""
-
-    name = "baseline"
-
-    def __init__(self, baseline: HeightBaseline):
-        self.baseline = baseline
-
-    def __call__(self, window: np.ndarray, truth: np.ndarray) -> np.ndarray:
-        return np.array([0.0, float(self.baseline.predict(window)), 0.0, 0.0])
-
-
-class GroundTruth:
-    """The scene's own label: an upper bound on what sensing can do."""
-
-    name = "ground-truth"
-
-    def __call__(self, window: np.ndarray, truth: np.ndarray) -> np.ndarray:
-        return np.array(truth, dtype=float)
-
-
-class OpenLoop:
-    """No sensing: it reports y_desired, so the PD law commands nothing and the tool moves in a
-    straight line along its starting x axis."""
-
-    name = "open-loop"
-
-    def __init__(self, desired: np.ndarray):
-        self.desired = np.array(desired, dtype=float)
-
-    def __call__(self, window: np.ndarray, truth: np.ndarray) -> np.ndarray:
-        return self.desired.copy()
 
 
 class ContourPolicy:

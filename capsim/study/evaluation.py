@@ -2,7 +2,18 @@
 seeds, summarised into results.json, results.md (beside the paper's numbers) and figures.
 
 `python -m capsim.evaluate` (`capsim.evaluate`) is the command over `Args` and `evaluate`; its
-docstring describes the options and the outputs.
+docstring describes the options and the outputs. `check` runs the checks of `evaluate` that come
+before anything is written (the sweep runs them for every cell before it starts).
+
+Once per process: the fault specification is parsed when `Args` is built (`Args.faults`, the
+`Fault` objects every trial is given); a checkpoint is loaded on its first use and kept
+(`capsim.learning.estimators.load_checkpoint`), so a run loads it once in the parent and at most
+once in each worker process.
+
+The outputs are written as a set (`capsim.fileio.atomic_write_set`): on an error while writing
+them (a full disk) none of this run's results.json, trials.json, timings.json, results.md and
+figures remain, and those of an older run in the same --out stay as they were. Once the new set
+is in place, an older run's figure that this run did not draw (another scenario's) is removed.
 """
 
 from __future__ import annotations
@@ -10,62 +21,51 @@ from __future__ import annotations
 import math
 import os
 import time
-import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from capsim import cli, fileio, resources
-from capsim.constants import N_CHANNELS, WINDOW
+from capsim import fileio, resources
 from capsim.errors import ConfigurationError
-from capsim.learning.network import load_estimator
+from capsim.learning.estimators import (
+    BASELINES,
+    ESTIMATORS,
+    TRAINED,
+    PoseEstimator,
+    make_estimator,
+)
 from capsim.loop.faults import Fault, FaultError, parse_faults
 from capsim.loop.follow import SensorModel
-from capsim.loop.policy import (
-    GroundTruth,
-    HeightOnly,
-    LoopOptions,
-    Model,
-    OpenLoop,
-    PoseEstimator,
-)
-from capsim.loop.trial import SCENARIOS, TASKS, World, check_sensor, run_trial
+from capsim.loop.policy import LoopOptions
+from capsim.loop.task import World
+from capsim.loop.trial import SCENARIOS, TASKS, check_sensor, run_trial
 from capsim.processes import die_with_parent, ordered_results, stop_workers
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
+from capsim.study.report import FIGURES, draw_figures, report
 from capsim.world import human, washcloth
 from capsim.world.powder import MIN_PRESSURE
 from capsim.world.robot import DEFAULT_GAINS
 from capsim.world.scene import SLEEVE_RADIUS
 
-__all__ = ["ESTIMATORS", "PAPER", "PROG", "Args", "evaluate", "make_estimator", "one_thread", "parser", "report", "summarise"]
+__all__ = ["DESCRIPTION", "OUTPUTS", "PROG", "Args", "check", "evaluate", "one_thread", "summarise"]
 
 PROG = "python -m capsim.evaluate"
 DESCRIPTION = ("Algorithm 2 closed loop: the paper's dressing or bathing trials, the table beside the paper's "
                "numbers in OUT/results.md. The default, the paper's 4 participants x 2 trials per scenario, takes "
                "about 2-4 minutes for dressing (24 trials) on one core; --participants 1 --trials 1 about 15-30 s.")
 
-ESTIMATORS = ("model", "baseline", "ground-truth", "open-loop")
-BASELINES = ("baseline", "open-loop")
 MAX_TRIALS = 1000
 """Upper bound of --trials (per participant): the paper runs 2, and 1000 x 4 participants x 3
 scenarios is days of one core; checked before anything is written."""
 MAX_WORKERS = 256
 """Upper bound of --workers."""
-
-PAPER = {
-    "dressing-static": {"successes": 8, "trials": 8, "note": "4-6 cm from the arm surface"},
-    "dressing-vertical": {"successes": 8, "trials": 8, "mean_height_cm": 4.9},
-    "dressing-lateral": {"successes": 8, "trials": 8, "mean_abs_py_cm": 2.6},
-    "bathing-leg": {"successes": 6, "trials": 8, "note": "mean force < 6 N, continuous contact"},
-    "bathing-arm": {"successes": 7, "trials": 8, "note": "mean force < 6 N, continuous contact"},
-}
-"""The paper's numbers (Sec. IV)."""
-
+OUTPUTS = ("results.json", "trials.json", "timings.json", "results.md", *FIGURES)
+"""The set of files a run writes into --out (besides recordings/)."""
 
 # Many trials --------------------------------------------------------------------------------
 
@@ -117,6 +117,8 @@ class Args:
     fault: tuple[str, ...] = ()
     """Faults injected into every trial, NAME[:key=value,...] (repeatable; `capsim.loop.faults`): dropout, stuck,
     saturate, emi, drift-step, jerk."""
+    faults: tuple[Fault, ...] = field(init=False, repr=False, compare=False)
+    """`fault` parsed (once, here): what every trial is given."""
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -134,7 +136,7 @@ class Args:
             if isinstance(value, bool) or not isinstance(value, int) or value < low or value > high:
                 raise ConfigurationError(f"--{name} must be an integer {low}-{high}, got {value!r}")
         try:
-            object.__setattr__(self, "fault", tuple(f.describe() for f in parse_faults(self.fault)))
+            object.__setattr__(self, "faults", parse_faults(self.fault))
         except FaultError as error:
             raise ConfigurationError(f"--fault: {error}") from None
         if self.estimator not in ESTIMATORS:
@@ -148,11 +150,6 @@ class Args:
         object.__setattr__(self, "out", Path(self.out))
 
     @property
-    def faults(self) -> tuple[Fault, ...]:
-        """The faults to inject, parsed."""
-        return parse_faults(self.fault)
-
-    @property
     def world(self) -> World:
         """The world the trials run in."""
         readout = ReadoutConfig(drift_std_counts=self.drift_pin, gain_drift_std=self.drift_gain)
@@ -164,7 +161,7 @@ class Args:
     @property
     def cover(self) -> str:
         """The sensor cover of the task."""
-        return SCENARIOS[self.scenarios[0]].cover
+        return SCENARIOS[self.scenarios[0]].task.cover
 
     @property
     def model_path(self) -> Path:
@@ -177,26 +174,35 @@ class Args:
         extra = tuple(b for b in BASELINES if b != self.estimator) if self.baselines else ()
         return (self.estimator, *extra)
 
+    @property
+    def config(self) -> dict:
+        """results.json's record of the run: every option but --out and --workers (which do not change
+        the results), the faults as parsed, the model as named and the participants' names."""
+        options = {f: v for f, v in asdict(self).items() if f not in ("out", "workers", "model", "faults")}
+        return {**options, "fault": [f.describe() for f in self.faults],
+                "model": str(self.model or Path("assets") / resources.DEFAULT_MODELS[self.cover])
+                if set(TRAINED) & set(self.estimators) else None,
+                "participant_names": list(human.EVALUATION_PARTICIPANTS[: self.participants])}
 
-def make_estimator(name: str, args: Args) -> PoseEstimator:
-    """An estimator by name; model and baseline load --model (ConfigurationError if unusable)."""
-    if name == "ground-truth":
-        return GroundTruth()
-    if name == "open-loop":
-        return OpenLoop(SCENARIOS[args.scenarios[0]].desired)
-    try:
-        checkpoint = load_estimator(args.model_path, expect_window=WINDOW, expect_channels=N_CHANNELS,
-                                    expect_sensor={"cover": args.cover})
-    except (FileNotFoundError, ValueError) as error:
-        raise ConfigurationError(str(error).splitlines()[0]) from None
-    return Model(checkpoint) if name == "model" else HeightOnly(checkpoint.baseline)
+
+def _estimator(name: str, args: Args) -> PoseEstimator:
+    return make_estimator(name, model=args.model_path, cover=args.cover, desired=SCENARIOS[args.scenarios[0]].task.desired)
+
+
+def check(args: Args, sensor: SensorModel | None = None) -> None:
+    """What `evaluate` checks before it writes anything, beyond `Args`' own checks: the sensor model
+    evaluates (its fitted fast path is there and readable) and every estimator can be built (the
+    checkpoint loads, for this window and sensor cover). ConfigurationError otherwise."""
+    check_sensor(Sensor(cover=args.cover) if sensor is None else sensor)
+    for name in args.estimators:
+        _estimator(name, args)
 
 
 def _job(job: dict) -> dict:
     args: Args = job["args"]
     sensor = job["sensor"] if job["sensor"] is not None else Sensor(cover=args.cover)
     return run_trial(SCENARIOS[job["scenario"]], job["participant"], job["trial"],
-                     make_estimator(job["estimator"], args), sensor=sensor, seed=args.seed, record=job["record"],
+                     _estimator(job["estimator"], args), sensor=sensor, seed=args.seed, record=job["record"],
                      world=args.world, faults=args.faults)
 
 
@@ -214,14 +220,13 @@ def one_thread() -> None:
 
 
 def evaluate(args: Args, *, sensor: SensorModel | None = None, progress: bool = True) -> dict:
-    """Run every trial of every estimator, write the outputs to args.out and return results.json's dict.
+    """Run every trial of every estimator, write the outputs (`OUTPUTS`) to args.out as a set and
+    return results.json's dict.
 
     `sensor` replaces the task's `Sensor(cover=...)` (a stand-in for tests); with workers > 1 it
     must be picklable.
     """
-    check_sensor(Sensor(cover=args.cover) if sensor is None else sensor)
-    for name in args.estimators:
-        make_estimator(name, args)
+    check(args, sensor)
     _prepare_out(args)
     jobs = [
         dict(args=args, sensor=sensor, estimator=estimator, scenario=scenario, participant=participant, trial=trial,
@@ -260,22 +265,17 @@ def evaluate(args: Args, *, sensor: SensorModel | None = None, progress: bool = 
 
     tables = {name: summarise([t for t in trials if t["metrics"]["estimator"] == name], args.scenarios)
               for name in args.estimators}
-    results = {
-        "scenarios": tables[args.estimator],
-        "estimator": args.estimator,
-        "config": {**{k: v for k, v in asdict(args).items() if k not in ("out", "model")},
-                   "model": str(args.model or Path("assets") / resources.DEFAULT_MODELS[args.cover])
-                   if {"model", "baseline"} & set(args.estimators) else None,
-                   "participant_names": list(human.EVALUATION_PARTICIPANTS[: args.participants])},
-    }
+    results = {"scenarios": tables[args.estimator], "estimator": args.estimator, "config": args.config}
     if len(args.estimators) > 1:
         results["baselines"] = {name: {"scenarios": tables[name]} for name in args.estimators[1:]}
+    results = _clean(results)
+    outputs = {"results.json": fileio.json_text(results), "trials.json": fileio.json_text(_clean([t["metrics"] for t in trials])),
+               "timings.json": fileio.json_text(_clean(timings)), "results.md": report(results),
+               **draw_figures([t for t in trials if t["metrics"]["estimator"] == args.estimator])}
     try:
-        fileio.atomic_write_json(args.out / "results.json", _clean(results))
-        fileio.atomic_write_json(args.out / "trials.json", _clean([t["metrics"] for t in trials]))
-        fileio.atomic_write_json(args.out / "timings.json", _clean(timings))
-        fileio.atomic_write_text(args.out / "results.md", report(results, args))
-        draw_figures([t for t in trials if t["metrics"]["estimator"] == args.estimator], args.out)
+        fileio.atomic_write_set({args.out / name: content for name, content in outputs.items()})
+        for name in set(OUTPUTS) - set(outputs):
+            (args.out / name).unlink(missing_ok=True)
     except OSError as error:
         raise ConfigurationError(f"cannot write the results into --out {args.out}: {error.strerror or error}") from None
     return results
@@ -301,10 +301,10 @@ def _prepare_out(args: Args) -> None:
 
 
 def _clean(value):
-    """JSON-safe: NaN and infinity become null."""
+    """JSON-safe: NaN and infinity become null, tuples lists."""
     if isinstance(value, dict):
         return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list):
+    if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -336,7 +336,7 @@ def summarise(trials: list[dict], names: Sequence[str]) -> dict:
                     "mae_p_y_cm", "mae_p_z_cm", "mae_theta_y_deg", "mae_theta_z_deg", "duration_s", "progress_cm",
                     "detection_latency_s"):
             summary[key] = mean(key)
-        if SCENARIOS[name].task == "dressing":
+        if SCENARIOS[name].task.name == "dressing":
             summary["snags"] = sum(m.get("snagged", False) for m in metrics)
             summary["slipped"] = sum(m.get("slipped", False) for m in metrics)
         else:
@@ -347,131 +347,3 @@ def summarise(trials: list[dict], names: Sequence[str]) -> dict:
                                   for key in (metrics[0][curve] if metrics else ())}
         out[name] = summary
     return out
-
-
-def _cell(value, digits: int = 1) -> str:
-    return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}f}"
-
-
-def report(results: dict, args: Args) -> str:
-    """results.md: the simulated table beside the paper's numbers."""
-    lines = [
-        f"# capsim evaluate {args.task}",
-        "",
-        f"{args.participants} participant(s) x {args.trials} trial(s) per scenario, seed {args.seed}; "
-        f"estimators: {', '.join(args.estimators)}. Paper: Erickson et al., ICORR 2019, Sec. IV "
-        "(8 trials per scenario).",
-        "",
-        "| scenario | estimator | success | paper | distance cm (mean +- std) | height cm | mean abs p_y est cm "
-        "| force N mean / max | force stops | paper notes |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    tables = {results["estimator"]: results["scenarios"],
-              **{k: v["scenarios"] for k, v in results.get("baselines", {}).items()}}
-    for name in args.scenarios:
-        paper = PAPER[name]
-        notes = ", ".join([f"height {paper['mean_height_cm']} cm" if "mean_height_cm" in paper else "",
-                           f"mean abs p_y {paper['mean_abs_py_cm']} cm" if "mean_abs_py_cm" in paper else "",
-                           paper.get("note", "")]).strip(", ")
-        for estimator, table in tables.items():
-            row = table[name]
-            lines.append(
-                f"| {name} | {estimator} | {row['successes']}/{row['trials']} | {paper['successes']}/{paper['trials']} "
-                f"| {_cell(row['mean_distance_cm'])} +- {_cell(row['std_distance_cm'])} "
-                f"| {_cell(row['mean_height_cm'])} "
-                f"| {_cell(row['mean_abs_py_cm'])} | {_cell(row['mean_force_n'])} / {_cell(row['max_force_n'])} "
-                f"| {row['force_stops']} | {notes} |"
-            )
-    lines += [
-        "",
-        "Estimation error during the trials (mean absolute error against the scene's label):",
-        "",
-        "| scenario | estimator | p_y cm | p_z cm | theta_y deg | theta_z deg |",
-        "|---|---|---|---|---|---|",
-    ]
-    for name in args.scenarios:
-        for estimator, table in tables.items():
-            row = table[name]
-            lines.append(f"| {name} | {estimator} | {_cell(row['mae_p_y_cm'], 2)} | {_cell(row['mae_p_z_cm'], 2)} "
-                         f"| {_cell(row['mae_theta_y_deg'])} | {_cell(row['mae_theta_z_deg'])} |")
-    lines += ["", "Figures (for the scenarios run): distance.png, tracking.png (dressing with motion), force.png "
-              "(bathing). Every trial: trials.json.", ""]
-    return "\n".join(lines)
-
-
-# Figures ------------------------------------------------------------------------------------
-
-
-def _save(figure, path: Path) -> None:
-    fileio.atomic_write_with(path, lambda handle: figure.savefig(handle, format="png", dpi=120))
-
-
-def draw_figures(trials: list[dict], out: Path) -> None:
-    """The paper's figures for the scenarios run: distance.png (distance to the limb surface along the
-    traverse, mean +- 1 std over trials), tracking.png (vertical and lateral tracking of one trial) and
-    force.png (force over the wipe)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(dict.fromkeys(t["metrics"]["scenario"] for t in trials))
-    if not names:
-        return
-    bins = np.arange(0.0, 0.80, 0.01)
-    figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.2), squeeze=False)
-    for ax, name in zip(axes[0], names):
-        curves = []
-        for t in (t for t in trials if t["metrics"]["scenario"] == name):
-            where = np.digitize(t["series"]["progress_m"], bins)
-            distance = np.array(t["series"]["distance_m"])
-            curves.append([distance[where == k].mean() if np.any(where == k) else np.nan for k in range(1, len(bins))])
-        curves = 100 * np.array(curves)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # bins no trial reached
-            mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
-        x = 100 * bins[1:]
-        ax.plot(x, mean, color="C0")
-        ax.fill_between(x, mean - std, mean + std, color="C0", alpha=0.3)
-        ax.set(title=name, xlabel="distance along the traverse (cm)", ylabel="distance to the limb surface (cm)")
-    figure.tight_layout()
-    _save(figure, out / "distance.png")
-    plt.close(figure)
-
-    panels = [(n, k) for n, k in (("dressing-vertical", 1), ("dressing-lateral", 0)) if n in names]
-    if panels:
-        figure, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.2), squeeze=False)
-        for ax, (name, k) in zip(axes[0], panels):
-            series = next(t for t in trials if t["metrics"]["scenario"] == name)["series"]
-            t = np.array(series["tick_time_s"])
-            position = np.array(series["tick_sensor_position_m"])
-            if k == 1:  # vertical: world z
-                effector, what = position[:, 2], "vertical position"
-            else:  # lateral: along the sensor's horizontal y axis at the start
-                side = np.array(series["tick_sensor_y_axis"])[0] * [1.0, 1.0, 0.0]
-                effector, what = position @ (side / np.linalg.norm(side)), "lateral position"
-            effector = 100 * (effector - effector[0])
-            ax.plot(t, effector, label="end effector (kinematics)", color="C0")
-            ax.plot(t, effector - 100 * np.array(series["estimate"])[:, k], label="arm (estimated)", color="C1")
-            ax.plot(t, effector - 100 * np.array(series["truth"])[:, k], label="arm (true)", color="k", ls="--")
-            ax.set(title=f"{name}: {what}", xlabel="time (s)", ylabel="cm (from the start)")
-            ax.legend(fontsize=7)
-        figure.tight_layout()
-        _save(figure, out / "tracking.png")
-        plt.close(figure)
-
-    wiped = [n for n in names if SCENARIOS[n].task == "bathing"]
-    if wiped:
-        figure, axes = plt.subplots(1, len(wiped), figsize=(5 * len(wiped), 3.2), squeeze=False)
-        for ax, name in zip(axes[0], wiped):
-            for t in (t for t in trials if t["metrics"]["scenario"] == name):
-                ax.plot(100 * np.array(t["series"]["progress_m"]), t["series"]["force_n"], lw=0.8, alpha=0.7)
-            ax.set(title=name, xlabel="distance along the traverse (cm)", ylabel="force (N)")
-        figure.tight_layout()
-        _save(figure, out / "force.png")
-        plt.close(figure)
-
-
-def parser() -> cli.Parser:
-    """The command line of `python -m capsim.evaluate`, built from `Args`."""
-    return cli.build_parser(Args, PROG, DESCRIPTION, positional=("task",))
