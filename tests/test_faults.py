@@ -24,7 +24,7 @@ def test_parse_defaults_and_parameters():
     assert parse_fault("emi").electrode is None and parse_fault("emi:electrode=2").electrode == 2
     assert parse_fault("drift-step:electrode=all,size=-20").electrode is None
     jerk = parse_fault("jerk:size=0.04,direction=up")
-    assert (jerk.size, jerk.duration, jerk.direction) == (0.04, 0.2, "up")
+    assert (jerk.size, jerk.duration, jerk.direction) == (0.04, 0.4, "up")
     assert parse_fault(parse_fault("stuck").describe()) == parse_fault("stuck")
     assert parse_faults(None) == () and len(parse_faults(["stuck", "emi"])) == 2
 
