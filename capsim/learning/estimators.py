@@ -4,15 +4,17 @@ A `PoseEstimator` maps a reading window (50, 6) in counts to y_hat = (p_y, p_z, 
 theta_z); its `normalisation` is the training normalisation of a trained network (the sensor-fault
 monitor calibrates on it) and None for the others. The four (`ESTIMATORS`):
 
-| name           | class        | what it reports                                                      |
-|----------------|--------------|----------------------------------------------------------------------|
-| `model`        | `Model`      | the trained network (`capsim.learning.network.Estimator`)            |
-| `baseline`     | `HeightOnly` | the single-electrode height model of the same checkpoint; p_y = theta = 0 |
-| `ground-truth` | `GroundTruth`| the scene's label: an upper bound on what sensing can do             |
-| `open-loop`    | `OpenLoop`   | y_desired: no sensing, the tool moves in a straight line             |
+| name         | class       | what it reports                                                         |
+|--------------|-------------|-------------------------------------------------------------------------|
+| model        | Model       | the trained network (`capsim.learning.network.Estimator`)               |
+| baseline     | HeightOnly  | the single-electrode height model of the same checkpoint; p_y = theta = 0 |
+| ground-truth | GroundTruth | the scene's label: an upper bound on what sensing can do                |
+| open-loop    | OpenLoop    | y_desired: no sensing, the tool moves in a straight line                |
 
 `make_estimator` builds one by name. A checkpoint is loaded once per process and file version
-(`load_checkpoint`), however many trials use it.
+(`load_checkpoint`), however many trials use it. A new estimator is a class with `name`,
+`normalisation` and `__call__`, its name in ESTIMATORS and a branch in `make_estimator`; evaluate's
+--estimator (and a sweep's `estimator` axis) then takes it.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from capsim.learning.network import (
     load_estimator,
 )
 
-__all__ = ["BASELINES", "ESTIMATORS", "GroundTruth", "HeightOnly", "Model", "OpenLoop", "PoseEstimator",
+__all__ = ["BASELINES", "ESTIMATORS", "TRAINED", "GroundTruth", "HeightOnly", "Model", "OpenLoop", "PoseEstimator",
            "load_checkpoint", "make_estimator"]
 
 ESTIMATORS = ("model", "baseline", "ground-truth", "open-loop")
