@@ -58,7 +58,8 @@ from capsim.learning.network import (
 )
 from capsim.loop import trial
 from capsim.loop.follow import ADVANCE_SPEED
-from capsim.loop.trial import World, trial_seed
+from capsim.loop.task import World
+from capsim.loop.trial import trial_seed
 from capsim.sensing.sensor import Sensor
 from capsim.world import control, human, traversal
 from capsim.world import scene as scenes
@@ -83,6 +84,7 @@ class NetworkCost:
     """Runs an untrained network of the paper's size on each window (its cost) and returns the truth."""
 
     name = "network-cost"
+    normalisation = None
 
     def __init__(self) -> None:
         torch.manual_seed(0)
@@ -105,7 +107,7 @@ def _sensor(cover: str) -> tuple[Sensor, str]:
 
 def _trial(name: str, repeats: int, record: Path | None = None) -> dict:
     scenario = trial.SCENARIOS[name]
-    sensor, used = _sensor(scenario.cover)
+    sensor, used = _sensor(scenario.task.cover)
     walls, cpus = [], []
     for _ in range(repeats):
         started, cpu = time.perf_counter(), time.process_time()
@@ -125,9 +127,8 @@ def _bench_scene(name: str) -> scenes.Scene:
     scenario = trial.SCENARIOS[name]
     motion = None if scenario.motion == "static" else human.Motion(
         scenario.motion, seed=trial_seed(0, name, "participant1", 0))
-    scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.start_height)
-    if scenario.task == "bathing":
-        World().configure_washcloth(scene)
+    scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.task.start_height)
+    scenario.task.prepare_scene(scene, World())
     return scene
 
 
@@ -147,7 +148,7 @@ def _replayed(name: str, repeats: int) -> dict:
     its first physics step started at, each step's actuator commands as the trial set them
     (module docstring). The replay must end in the trial's final state bit for bit."""
     scenario = trial.SCENARIOS[name]
-    sensor, _ = _sensor(scenario.cover)
+    sensor, _ = _sensor(scenario.task.cover)
     built, commands = [], []
     build_scene, step = scenes.build_scene, scenes.Scene.step
 
@@ -198,9 +199,9 @@ def _arm_only(name: str, steps: int, repeats: int) -> dict:
     periods = round(steps * scenes.TIMESTEP / CONTROL_PERIOD)
     for _ in range(repeats):
         scene = _bench_scene(name)
-        arm = _TimedController(scene, monitor=control.ForceMonitor(scenario.force_threshold),
+        arm = _TimedController(scene, monitor=control.ForceMonitor(scenario.task.force_threshold),
                                control_period=CONTROL_PERIOD, retreat=True)
-        height = float(scenario.desired[1])
+        height = float(scenario.task.desired[1])
         started = time.perf_counter()
         for period in range(periods):
             distance = ADVANCE_SPEED * CONTROL_PERIOD * (period + 1)
@@ -226,7 +227,7 @@ class _TimedController(control.Controller):
 def _breakdown() -> dict:
     """Cumulative seconds of each part of one dressing-static trial (BREAKDOWN), and the total."""
     scenario = trial.SCENARIOS["dressing-static"]
-    sensor, _ = _sensor(scenario.cover)
+    sensor, _ = _sensor(scenario.task.cover)
     profile = cProfile.Profile()
     profile.enable()
     trial.run_trial(scenario, "participant1", 0, NetworkCost(), sensor=sensor)

@@ -38,8 +38,8 @@ action in, one control period (0.1 s) of physics and sensing, the task's watch; 
 `stop` is None while it runs, then "end", "time", "force", "fault" or the task's failure.
 
 Adding a task: subclass `Task`, set its attributes and write `make_watch`, `after_step`,
-`success` and `metrics` (and `prepare_scene`, `initialize_episode`, `failure` where it needs
-them); then give it scenarios in `capsim.loop.trial.SCENARIOS` and, for an env, an id in
+`success` and `metrics` (and `prepare_scene`, `initialize_episode`, `failure`, `info` for the
+env's info and `record_frame` for the recording where it needs them); then give it scenarios in `capsim.loop.trial.SCENARIOS` and, for an env, an id in
 `capsim.ENVIRONMENTS`.
 
 The world (`World`): the human motion's period and amplitude (`capsim.world.human.Motion`), the
@@ -157,7 +157,7 @@ class Task(ABC):
         return Episode(self, follower, self.make_watch(scene, world))
 
     def prepare_scene(self, scene: scenes.Scene, world: World) -> None:
-        """Set the freshly built scene up for this task, before the arm is attached."""
+        """Set the freshly built scene up for this task, before the follower (the arm's controller) is made."""
 
     @abstractmethod
     def make_watch(self, scene: scenes.Scene, world: World) -> Any:
