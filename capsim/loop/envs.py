@@ -25,22 +25,22 @@ policy (`step(action, estimate)`), an episode is that trial: the same stop, succ
 
 Options (keyword arguments of `gymnasium.make` or `ContourEnv`):
 
-=================== ======= ===================================================================
-option              default meaning
-=================== ======= ===================================================================
-motion              static  dressing: static, vertical or lateral
-person              ...1    participant1 .. (`capsim.world.human.PERSON_NAMES`)
-world               World() the world's parameters (`capsim.loop.task.World`)
-sensor              cover's any object with `capacitance(capsules) -> (..., 6)` farads; default
-                            `capsim.sensing.sensor.Sensor` with the task's cover
-faults              ()      injected in every episode (`capsim.loop.faults`), e.g.
-                            ["dropout:electrode=1,at=5"]; `reset(options={"faults": [...]})`
-                            replaces them for one episode (an empty list for none)
-time_limit          None    seconds of the traverse before truncation; None: the follower's
-                            (twice the nominal traverse)
-flat_observation    False   the observation as a flat vector (300,) instead of (50, 6)
-normalized_actions  False   the action box is [-1, 1]^4, scaled by ACTION_LIMIT
-=================== ======= ===================================================================
+=================== ============== ============================================================
+option              default        meaning
+=================== ============== ============================================================
+motion              "static"       dressing: static, vertical or lateral
+person              "participant1" one of `capsim.world.human.PERSON_NAMES`
+world               World()        the world's parameters (`capsim.loop.task.World`)
+sensor              None           any object with `capacitance(capsules) -> (..., 6)` farads;
+                                   None: `capsim.sensing.sensor.Sensor` with the task's cover
+faults              ()             injected in every episode (`capsim.loop.faults`), e.g.
+                                   ["dropout:electrode=1,at=5"]; `reset(options={"faults":
+                                   [...]})` replaces them for one episode ([] for none)
+time_limit          None           seconds of the traverse before truncation; None: the
+                                   follower's (twice the nominal traverse)
+flat_observation    False          the observation as a flat vector (300,) instead of (50, 6)
+normalized_actions  False          the action box is [-1, 1]^4, scaled by ACTION_LIMIT
+=================== ============== ============================================================
 
 Observation: Box(0, 65535, (50, 6), float32), or (300,) with `flat_observation` (row-major:
 index 6 i + j is sample i, electrode j)
@@ -69,7 +69,7 @@ Reward per step (`capsim.loop.task.Task.reward`): progress - tracking - force, w
 10 * the advance along the limb's traversal (m; 0.02 per step at the nominal speed), tracking =
 |p_y - y_desired_y| + |p_z - y_desired_z| (m) + 0.1 (|theta_y| + |theta_z|) (rad) from the true
 label, and force = 0.01 * the largest force magnitude of the step above 5 N (dressing) or 10 N
-(bathing). A force stop also costs FORCE_STOP_PENALTY.
+(bathing). A force stop also costs `capsim.loop.task.FORCE_STOP_PENALTY` (10).
 
 Termination: the end of the limb, a force stop, the back-off from a detected sensor fault
 ("fault"), or (dressing) the sleeve snagging or slipping off before any force stop
