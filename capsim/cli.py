@@ -39,7 +39,7 @@ import docstring_parser
 
 from capsim.errors import ConfigurationError
 
-__all__ = ["ConfigurationError", "Parser", "build_parser", "field_docs", "parse", "run_command"]
+__all__ = ["Parser", "build_parser", "field_docs", "parse", "run_command"]
 
 
 class Parser(argparse.ArgumentParser):

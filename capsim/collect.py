@@ -36,7 +36,7 @@ from capsim.learning import dataset
 from capsim.learning.collection import (
     LIFT_CLEARANCE,
     LOCATIONS,
-    POSES,
+    POSTURES,
     ROTATION_SPEED,
     SENSOR_BATCH,
     SENSOR_CLEARANCE,
@@ -123,7 +123,7 @@ def _configuration(args: Args) -> dict:
         "person": args.person,
         "cover": args.cover,
         "chunk": args.chunk,
-        "poses": {name: POSES["arm" if name in traversal.LIMB_LOCATIONS["arm"] else "leg"] for name in args.locations},
+        "postures": {name: POSTURES["arm" if name in traversal.LIMB_LOCATIONS["arm"] else "leg"] for name in args.locations},
         "target_low": TARGET_LOW.tolist(),
         "target_high": TARGET_HIGH.tolist(),
         "translation_speed_m_s": list(TRANSLATION_SPEED),

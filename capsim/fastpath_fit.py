@@ -1,8 +1,8 @@
 """Fit the fast path to the reference solver: `python -m capsim.fastpath_fit`.
 
-1. Solve random limb poses (capsim.sensing.limb_poses) with the reference boundary-element solver,
+1. Solve random limb poses (capsim.sensing.limb_samples) with the reference boundary-element solver,
    in chunks written atomically to a folder (an interrupted run resumes; the same seed gives
-   the same poses whatever the number of workers): `capsim.sensing.fastpath.poses`.
+   the same poses whatever the number of workers): `capsim.sensing.fastpath.solves`.
 2. Fit an ensemble of MLPs on them (`capsim.sensing.fastpath.fitting`) and write
    capsim/data/fastpath_<geometry>.npz.
 
@@ -26,9 +26,9 @@ from typing import Literal
 from capsim import resources
 from capsim.cli import run_command
 from capsim.errors import ConfigurationError
-from capsim.sensing import limb_poses
+from capsim.sensing import limb_samples
 from capsim.sensing.fastpath.fitting import READINGS_WEIGHT, fit
-from capsim.sensing.fastpath.poses import generate, load_poses
+from capsim.sensing.fastpath.solves import generate, load_poses
 
 
 @dataclass
@@ -56,7 +56,7 @@ class FitArgs:
     solve_only: bool = False
     """Solve poses, do not fit."""
     validation: bool = False
-    """Solve poses from the validation ranges (capsim.sensing.limb_poses.PoseRanges) instead; implies --solve-only."""
+    """Solve poses from the validation ranges (capsim.sensing.limb_samples.PoseRanges) instead; implies --solve-only."""
 
     def __post_init__(self) -> None:
         if min(self.samples, self.epochs, self.workers, self.members) < 1:
@@ -68,7 +68,7 @@ class FitArgs:
 def run(args: FitArgs) -> int:
     """Solve the poses (resuming), then fit and write the surrogate."""
     data = args.data or Path("runs") / f"fastpath_{args.geometry}{'_validation' if args.validation else ''}"
-    ranges = limb_poses.PoseRanges() if args.validation else limb_poses.TRAINING_RANGES
+    ranges = limb_samples.PoseRanges() if args.validation else limb_samples.TRAINING_RANGES
     start = time.time()
     generate(data, args.geometry, args.samples, args.seed, ranges, args.workers)
     if args.solve_only or args.validation:

@@ -78,7 +78,7 @@ def _arc_within(radius: float, depth: float) -> float:
 def powdered_radii(scenario: str) -> tuple[float, float]:
     """Smallest and largest radius (m) of the powdered segments of the scenario's limb over the
     evaluation participants."""
-    limb = human.pose_limb(SCENARIOS[scenario].pose)
+    limb = human.posture_limb(SCENARIOS[scenario].posture)
     radii = [human.get_person(name).segments(limb)[1][index]
              for name in human.EVALUATION_PARTICIPANTS for index, _, _ in powder.SEGMENTS[limb]]
     return min(radii), max(radii)

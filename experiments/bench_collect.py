@@ -105,7 +105,7 @@ def main() -> None:
     ik_floor = 1.0 + stages["ik_step_s"] / CONTROL_PERIOD / physics["wall_s_per_simulated_s"]
     samples = sum(s["samples"] for s in summary["locations"].values())
     full_robot = robot * FULL_ITERATIONS / ns.iterations
-    full_windows = (samples * FULL_ITERATIONS / ns.iterations) - len(collection.LOCATIONS) * (collect.dataset.WINDOW - 1)
+    full_windows = (samples * FULL_ITERATIONS / ns.iterations) - len(collection.LOCATIONS) * (constants.WINDOW - 1)
     full_wall = wall * full_robot / robot
     result = {
         "machine": machine(),

@@ -127,7 +127,7 @@ def _bench_scene(name: str) -> scenes.Scene:
     scenario = trial.SCENARIOS[name]
     motion = None if scenario.motion == "static" else human.Motion(
         scenario.motion, seed=trial_seed(0, name, "participant1", 0))
-    scene = scenes.build_scene("participant1", scenario.pose, motion=motion, start_height=scenario.task.start_height)
+    scene = scenes.build_scene("participant1", scenario.posture, motion=motion, start_height=scenario.task.start_height)
     scenario.task.prepare_scene(scene, World())
     return scene
 

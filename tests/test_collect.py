@@ -30,7 +30,7 @@ from capsim.learning.collection import (
     Site,
     draw_iteration,
 )
-from capsim.sensing import limb_poses
+from capsim.sensing import limb_samples
 from capsim.sensing.layout import electrode_centers, plate_clearance
 from capsim.sensing.readout import ReadoutConfig, Teensy
 from capsim.world import human, traversal
@@ -95,7 +95,7 @@ def tiny(tmp_path_factory):
 
 def _site(location: str) -> Site:
     limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
-    scene = scenes.build_scene("training", collection.POSES[limb], cover="none")
+    scene = scenes.build_scene("training", collection.POSTURES[limb], cover="none")
     capsules = scene.limb_capsules_world()
     return Site(location, traversal.location_pose(capsules, location, 0.0), capsules)
 
@@ -103,8 +103,8 @@ def _site(location: str) -> Site:
 def test_plate_clearance_is_the_gap_to_the_electrode_face():
     rng = np.random.default_rng(0)
     for _ in range(20):
-        _, capsules = limb_poses.sample_limb(rng, limb_poses.TRAINING_RANGES)
-        assert plate_clearance(capsules).min() == pytest.approx(limb_poses.plate_gap(capsules), abs=1e-9)
+        _, capsules = limb_samples.sample_limb(rng, limb_samples.TRAINING_RANGES)
+        assert plate_clearance(capsules).min() == pytest.approx(limb_samples.plate_gap(capsules), abs=1e-9)
     through = np.array([[-0.2, 0.0, 0.0, 0.2, 0.0, 0.0, 0.01]])
     assert plate_clearance(through)[0] == pytest.approx(-0.01)
     beside = np.array([[0.1, 0.0, -0.5, 0.1, 0.0, 0.5, 0.01]])  # vertical, past the plate's edge

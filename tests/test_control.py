@@ -16,7 +16,7 @@ def dressing() -> scene.Scene:
 
 
 def _start(built: scene.Scene, height: float) -> np.ndarray:
-    return traversal.start_pose(built.limb_capsules_world(), built.pose, height)
+    return traversal.start_pose(built.limb_capsules_world(), built.posture, height)
 
 
 def _tool_clearance(built: scene.Scene) -> float:

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from capsim import resources
-from capsim.sensing import layout, limb_poses, reference
+from capsim.sensing import layout, limb_samples, reference
 from capsim.sensing.fastpath import features
 from capsim.sensing.fastpath import surrogate as fastpath
 from capsim.sensing.fastpath.fitting import mirror
-from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
+from capsim.sensing.fastpath.solves import geometry_sensor, load_poses, tolerance
 from capsim.sensing.layout import Resolution
 from capsim.sensing.sensor import Sensor
 
@@ -208,7 +208,7 @@ def test_fast_refuses_to_return_what_it_cannot_compute(monkeypatch):
 
 def test_fast_is_batched_and_deterministic():
     rng = np.random.default_rng(3)
-    limbs = np.stack([limb_poses.sample_limb(rng)[1][:1] for _ in range(12)]).reshape(3, 4, 1, 7)
+    limbs = np.stack([limb_samples.sample_limb(rng)[1][:1] for _ in range(12)]).reshape(3, 4, 1, 7)
     sensor = Sensor()
     out = sensor.capacitance(limbs, "fast", "floating")
     assert out.shape == (3, 4, 6)

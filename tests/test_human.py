@@ -10,12 +10,12 @@ from capsim.world.human import (
     JOINT_BLEND,
     MOTION_PERIOD,
     PERSON_NAMES,
-    POSES,
+    POSTURES,
     Motion,
     Person,
     get_person,
     limb_capsules,
-    pose_limb,
+    posture_limb,
     sensor_label,
     transform_capsules,
 )
@@ -93,26 +93,26 @@ def test_unknown_person_and_bad_person():
 # ---------------------------------------------------------------- poses
 
 
-def test_pose_limb():
-    assert POSES == ("collection_arm", "collection_leg", "dressing", "bathing_arm", "bathing_leg")
-    assert [pose_limb(p) for p in POSES] == ["arm", "leg", "arm", "arm", "leg"]
-    with pytest.raises(ValueError, match="unknown pose"):
-        pose_limb("yoga")
-    with pytest.raises(ValueError, match="unknown pose"):
+def test_posture_limb():
+    assert POSTURES == ("collection_arm", "collection_leg", "dressing", "bathing_arm", "bathing_leg")
+    assert [posture_limb(p) for p in POSTURES] == ["arm", "leg", "arm", "arm", "leg"]
+    with pytest.raises(ValueError, match="unknown posture"):
+        posture_limb("yoga")
+    with pytest.raises(ValueError, match="unknown posture"):
         limb_capsules("training", "yoga")
     with pytest.raises(ValueError, match="unknown person"):
         limb_capsules("nobody", "dressing")
 
 
 @pytest.mark.parametrize("name", PERSON_NAMES)
-@pytest.mark.parametrize("pose", POSES)
+@pytest.mark.parametrize("pose", POSTURES)
 def test_capsule_chain(name, pose):
     person = get_person(name)
     caps = limb_capsules(person, pose)
     assert caps.shape == (3, 7)
     np.testing.assert_allclose(caps[0, :3], 0.0)  # root at the shoulder / hip
     np.testing.assert_array_equal(caps[:-1, 3:6], caps[1:, :3])  # shared joints
-    lengths, radii = person.segments(pose_limb(pose))
+    lengths, radii = person.segments(posture_limb(pose))
     np.testing.assert_allclose(np.linalg.norm(caps[:, 3:6] - caps[:, :3], axis=1), lengths)
     np.testing.assert_array_equal(caps[:, 6], radii)
     # the proximal segment's horizontal direction is +x
@@ -122,7 +122,7 @@ def test_capsule_chain(name, pose):
 
 def test_pose_angles():
     p = get_person("participant3")
-    d = {pose: limb_capsules(p, pose) for pose in POSES}
+    d = {pose: limb_capsules(p, pose) for pose in POSTURES}
 
     def axis(caps, i):
         return caps[i, 3:6] - caps[i, :3]
@@ -163,7 +163,7 @@ def test_motion_validation():
         Motion("vertical", seed=-1)
     with pytest.raises(ValueError, match="finite"):
         limb_capsules("training", "dressing", t=math.nan)
-    with pytest.raises(ValueError, match="arm poses only"):
+    with pytest.raises(ValueError, match="arm postures only"):
         limb_capsules("training", "bathing_leg", 1.0, Motion("lateral"))
     with pytest.raises(ValueError, match="beyond the reach"):
         limb_capsules("training", "dressing", 1.0, Motion("vertical", amplitude=0.8))

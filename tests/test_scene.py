@@ -18,7 +18,7 @@ def dressing() -> scene.Scene:
 
 
 def _targets(capsules: np.ndarray, pose: str, height: float, samples: int) -> np.ndarray:
-    limb = human.pose_limb(pose)
+    limb = human.posture_limb(pose)
     if pose.startswith("collection"):
         return np.stack([traversal.location_pose(capsules, loc, height) for loc in traversal.LIMB_LOCATIONS[limb]])
     return traversal.traversal_poses(capsules, limb, height, samples)
@@ -55,7 +55,7 @@ def _follow(built: scene.Scene, targets: np.ndarray) -> None:
         q = result.q
 
 
-@pytest.mark.parametrize("pose", human.POSES)
+@pytest.mark.parametrize("pose", human.POSTURES)
 @pytest.mark.parametrize("person", human.PERSON_NAMES)
 def test_the_arm_reaches_along_the_limb(person, pose):
     built = scene.build_scene(person, pose)
@@ -65,7 +65,7 @@ def test_the_arm_reaches_along_the_limb(person, pose):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("pose", human.POSES)
+@pytest.mark.parametrize("pose", human.POSTURES)
 @pytest.mark.parametrize("person", human.PERSON_NAMES)
 def test_the_arm_reaches_along_the_limb_exhaustively(person, pose):
     built = scene.build_scene(person, pose)
@@ -157,7 +157,7 @@ def test_the_limb_follows_its_script():
 def test_placement_runs_the_traversal_along_the_heading():
     person = human.get_person("participant3")
     for pose, placement in scene.PLACEMENTS.items():
-        limb = human.pose_limb(pose)
+        limb = human.posture_limb(pose)
         capsules = human.transform_capsules(
             human.limb_capsules(person, pose), scene.limb_root_transform(person, pose)
         )
@@ -257,7 +257,7 @@ def test_the_sleeve_ends_up_around_the_upper_arm():
 def test_bad_input_is_refused(dressing):
     with pytest.raises(ValueError, match="unknown person"):
         scene.build_scene("nobody", "dressing")
-    with pytest.raises(ValueError, match="unknown pose"):
+    with pytest.raises(ValueError, match="unknown posture"):
         scene.build_scene("training", "cartwheel")
     with pytest.raises(ValueError, match="unknown cover"):
         scene.build_scene("training", "dressing", cover="towel")

@@ -7,7 +7,7 @@ target to target; every 100 Hz sample stores the six Teensy counts and the label
 pose measured from the robot's forward kinematics. `capsim.learning.dataset` stores the streams and builds
 the windows (h = 50) on the fly.
 
-Locations: wrist, forearm, upper_arm of the arm in pose collection_arm, ankle, shin, knee of the
+Locations: wrist, forearm, upper_arm of the arm in posture collection_arm, ankle, shin, knee of the
 leg in collection_leg (`capsim.world.scene.COLLECTION_LOCATIONS`), of the training subject by default.
 
 Targets and labels. The location's frame y = 0 is the sensor resting on the limb: x along the axis
@@ -80,7 +80,7 @@ from capsim import constants, fileio
 from capsim.constants import CONTROL_PERIOD, SAMPLE_RATE_HZ, TARGET_HIGH, TARGET_LOW
 from capsim.geometry import label_pose, pose_error
 from capsim.learning import dataset
-from capsim.sensing import limb_poses
+from capsim.sensing import limb_samples
 from capsim.sensing.layout import plate_clearance
 from capsim.sensing.readout import ReadoutConfig, Teensy
 from capsim.sensing.sensor import Sensor
@@ -92,7 +92,7 @@ from capsim.world.ik import solve_ik
 __all__ = [
     "LIFT_CLEARANCE",
     "LOCATIONS",
-    "POSES",
+    "POSTURES",
     "ROTATION_SPEED",
     "SENSOR_BATCH",
     "SENSOR_CLEARANCE",
@@ -108,7 +108,7 @@ __all__ = [
 ]
 
 LOCATIONS: tuple[str, ...] = traversal.LIMB_LOCATIONS["arm"] + traversal.LIMB_LOCATIONS["leg"]
-POSES = {"arm": "collection_arm", "leg": "collection_leg"}
+POSTURES = {"arm": "collection_arm", "leg": "collection_leg"}
 
 TRANSLATION_SPEED = (0.03, 0.10)
 """Range of the translation speed [m/s]."""
@@ -116,7 +116,7 @@ ROTATION_SPEED = (np.pi / 20, np.pi / 8)
 """Range of the rotation speed [rad/s]."""
 LIFT_CLEARANCE = 0.005
 """Smallest plate-to-limb clearance of a commanded pose [m]."""
-SENSOR_CLEARANCE = limb_poses.TRAINING_RANGES.gap[0]
+SENSOR_CLEARANCE = limb_samples.TRAINING_RANGES.gap[0]
 """Smallest clearance the sensor fast path was fitted for [m] (4 mm)."""
 """Seconds between IK steps (10 Hz)."""
 SAMPLES_PER_TICK = round(CONTROL_PERIOD * SAMPLE_RATE_HZ)
@@ -408,7 +408,7 @@ def collect_location(
     stored = stored_iterations(out, location, iterations, chunk)
     limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
     try:
-        scene = scenes.build_scene(person, POSES[limb], cover="none")
+        scene = scenes.build_scene(person, POSTURES[limb], cover="none")
     except ValueError as error:
         raise CollectionError(f"{location}: {error}") from error
     capsules = scene.limb_capsules_world()

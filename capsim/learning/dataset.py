@@ -48,10 +48,6 @@ from capsim.constants import (
 
 __all__ = [
     "FORMAT",
-    "LABEL_NAMES",
-    "LABEL_UNITS",
-    "N_CHANNELS",
-    "WINDOW",
     "Dataset",
     "Stream",
     "Windows",

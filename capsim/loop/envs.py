@@ -155,7 +155,7 @@ class ContourEnv(gym.Env):
             self.trial += 1
         scenario = self.scenario
         self.episode = scenario.task.episode(
-            self.person, scenario.pose, scenario.motion, sensor=self.sensor, world=self.world, faults=faults,
+            self.person, scenario.posture, scenario.motion, sensor=self.sensor, world=self.world, faults=faults,
             seed=trial_seed(self.run_seed, scenario.name, self.person, self.trial), time_limit=self.time_limit)
         self.episode.start()
         self._progress = self.episode.follower.progress()

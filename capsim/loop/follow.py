@@ -207,7 +207,7 @@ class Follower:
         self.counts: list[np.ndarray] = []
         self.labels: list[np.ndarray] = []
         self.forces: list[np.ndarray] = []
-        self.poses: list[np.ndarray] = []
+        self.sensor_poses: list[np.ndarray] = []
         self.capsules: list[np.ndarray] = []
         self.tick_times: list[float] = []
         self.estimates: list[np.ndarray] = []
@@ -339,7 +339,7 @@ class Follower:
             pose, capsules = scene.sensor_pose(), scene.limb_capsules_world()
             self.times.append(scene.time)
             self.forces.append(scene.ft_force())
-            self.poses.append(pose)
+            self.sensor_poses.append(pose)
             self.capsules.append(capsules)
             local.append(capsules_in_frame(capsules, pose))
         local = clamped(np.array(local))

@@ -134,10 +134,10 @@ class Task(ABC):
     comfortable_force: float
     """Force (N) above which the env's reward charges for it (`reward`)."""
 
-    def episode(self, person: str, pose: str, motion: str, *, sensor: SensorModel, seed: int, world: World | None = None,
+    def episode(self, person: str, posture: str, motion: str, *, sensor: SensorModel, seed: int, world: World | None = None,
                 faults: tuple[Fault, ...] = (), training: tuple[np.ndarray, np.ndarray] | None = None,
                 time_limit: float | None = None) -> Episode:
-        """A new episode of this task for `person` in limb `pose` (`capsim.world.human.POSES`) with the
+        """A new episode of this task for `person` in limb `posture` (`capsim.world.human.POSTURES`) with the
         scripted `motion` kind ("static" or one of `capsim.world.human.MOTION_KINDS`), seeded by `seed`
         (motion and readout noise), in `world` (default `World()`), with `faults` injected (`capsim.loop.faults`).
 
@@ -147,7 +147,7 @@ class Task(ABC):
         world = World() if world is None else world
         kind = None if motion == "static" else human.Motion(
             motion, amplitude=world.motion_amplitude_m, period=world.motion_period_s, seed=seed)
-        scene = scenes.build_scene(person, pose, motion=kind, start_height=self.start_height)
+        scene = scenes.build_scene(person, posture, motion=kind, start_height=self.start_height)
         self.prepare_scene(scene, world)
         free_space = np.asarray(sensor.capacitance(np.zeros((0, 7))), dtype=float) * world.readout.counts_per_farad
         monitor = SensorMonitor(free_space, np.asarray(world.readout.noise_std_counts), training)

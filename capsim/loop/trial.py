@@ -12,7 +12,7 @@ bathing-arm        bathing_arm  static     hand -> shoulder, elbow 90 deg, forea
 
 Each scenario names its task (`capsim.loop.task`: dressing or bathing), which sets the cover,
 y_desired, the force stop, the retreat, the press limit, the start height, the per-episode setup,
-the per-tick watch, the success rule and the task's own metrics; the scenario adds the limb pose,
+the per-tick watch, the success rule and the task's own metrics; the scenario adds the limb posture,
 the motion and the paper's gains (the motion gains with human motion). The world's parameters
 are `capsim.loop.task.World`.
 
@@ -48,14 +48,14 @@ __all__ = ["SCENARIOS", "TASKS", "Scenario", "check_sensor", "run_trial", "surfa
 
 @dataclass(frozen=True)
 class Scenario:
-    """One of the paper's trial settings: a task in a limb pose with a scripted motion."""
+    """One of the paper's trial settings: a task in a limb posture with a scripted motion."""
 
     name: str
     """Scenario name (results.json key)."""
     task: Task
     """The task (`capsim.loop.task.DRESSING` or `BATHING`)."""
-    pose: str
-    """Limb pose (capsim.world.human.POSES)."""
+    posture: str
+    """Limb posture (capsim.world.human.POSTURES)."""
     motion: str
     """Scripted motion kind (capsim.world.human.MOTION_KINDS)."""
 
@@ -131,7 +131,7 @@ def run_trial(
     task = scenario.task
     rng_seed = trial_seed(seed, scenario.name, participant, trial)
     normalisation = estimator.normalisation
-    episode = task.episode(participant, scenario.pose, scenario.motion, sensor=sensor, seed=rng_seed, world=world,
+    episode = task.episode(participant, scenario.posture, scenario.motion, sensor=sensor, seed=rng_seed, world=world,
                            faults=parse_faults(faults), time_limit=time_limit,
                            training=None if normalisation is None else (normalisation.input_mean, normalisation.input_std))
     follower, scene = episode.follower, episode.scene
@@ -163,7 +163,7 @@ def run_trial(
 
     begin = WINDOW
     times = np.array(follower.times)[begin:]
-    poses = np.array(follower.poses)[begin:]
+    poses = np.array(follower.sensor_poses)[begin:]
     capsules = np.array(follower.capsules)[begin:]
     forces = np.linalg.norm(np.array(follower.forces)[begin:], axis=1)
     distance = surface_distance(poses[:, :3, 3], capsules)
@@ -211,8 +211,8 @@ def run_trial(
         "tick_time_s": (ticks - ticks[0]).tolist() if len(ticks) else [],
         "truth": labels.tolist(),
         "estimate": estimates.tolist(),
-        "tick_sensor_position_m": np.array(follower.poses)[np.searchsorted(follower.times, ticks), :3, 3].tolist(),
-        "tick_sensor_y_axis": np.array(follower.poses)[np.searchsorted(follower.times, ticks), :3, 1].tolist(),
+        "tick_sensor_position_m": np.array(follower.sensor_poses)[np.searchsorted(follower.times, ticks), :3, 3].tolist(),
+        "tick_sensor_y_axis": np.array(follower.sensor_poses)[np.searchsorted(follower.times, ticks), :3, 1].tolist(),
     }
     return {"metrics": metrics, "series": series}
 

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from capsim import fileio, resources
-from capsim.sensing import electrostatics, limb_poses, meshing
-from capsim.sensing.fastpath.poses import geometry_sensor, load_poses, tolerance
+from capsim.sensing import electrostatics, limb_samples, meshing
+from capsim.sensing.fastpath.solves import geometry_sensor, load_poses, tolerance
 from capsim.sensing.layout import Resolution
 from capsim.sensing.sensor import Sensor
 
@@ -124,7 +124,7 @@ def fast_vs_reference(geometry: str) -> dict | None:
             "fraction_of_readings_within_tolerance": float(np.mean(ok)),
             "abs_error_pf_percentiles_50_95_max": [float(v) for v in np.percentile(error * PF, [50, 95, 100])],
             "rel_error_of_increase_percentiles_50_95": [float(v) for v in np.percentile(relative, [50, 95])],
-            "by_kind": {k: float(np.mean(ok.all(axis=1)[poses.kind == k])) for k in limb_poses.KINDS},
+            "by_kind": {k: float(np.mean(ok.all(axis=1)[poses.kind == k])) for k in limb_samples.KINDS},
         }
     return report
 
@@ -136,7 +136,7 @@ def throughput(geometry: str, batch: int = 20000) -> dict:
     rng = np.random.default_rng(0)
     # Three capsules per limb, as the scene hands them over (arm: upper arm, forearm, hand);
     # shorter limbs are padded by repeating their last capsule, which leaves the union as it is.
-    limbs = [limb_poses.sample_limb(rng)[1] for _ in range(64)]
+    limbs = [limb_samples.sample_limb(rng)[1] for _ in range(64)]
     limbs = [np.concatenate([c, np.repeat(c[-1:], 3 - len(c), axis=0)]) for c in limbs]
     poses = np.stack([limbs[i % len(limbs)] for i in range(batch)])
     sensor.capacitance(poses[:10], "fast", "floating")

@@ -1,4 +1,4 @@
-"""People, limb poses, scripted limb motions and the label of a sensor pose relative to a limb.
+"""People, limb postures, scripted limb motions and the label of a sensor pose relative to a limb.
 
 A limb is three capsules ordered proximal -> distal: upper arm, forearm, hand (arm) or thigh,
 shin, foot (leg). Capsules are rows [x0, y0, z0, x1, y1, z1, radius] in metres; consecutive
@@ -6,7 +6,7 @@ capsules share their joint point (shoulder -> elbow -> wrist -> hand end, hip ->
 foot end).
 
 `limb_capsules` returns a limb in its *root frame*: origin at the shoulder (arm) or hip (leg)
-joint centre, z up, x horizontal along the proximal segment (upper arm or thigh) in the pose
+joint centre, z up, x horizontal along the proximal segment (upper arm or thigh) in the posture
 before any motion, y = z cross x. Bends of the elbow turn the forearm towards +y: for a right
 arm held out to the side that is forwards, for one held out in front it is towards the body's
 midline. The scene places the root in the world with a 4 x 4 transform (`transform_capsules`).
@@ -22,10 +22,10 @@ bathing_arm     upper arm horizontal along +x; elbow bent 90 deg; forearm and ha
                 60 deg below horizontal, their horizontal part along +y.
 bathing_leg     knee bent 30 deg in the vertical plane, knee up: the thigh rises and the shin
                 falls so that the ankle is level with the hip (heel on a footstool at the
-                height of the collection pose).
+                height of the collection posture).
 =============== ===========================================================================
 
-In every pose the hand continues the forearm (straight wrist) and the foot points 60 deg up
+In every posture the hand continues the forearm (straight wrist) and the foot points 60 deg up
 from the shin (a relaxed ankle, 30 deg plantar flexion from neutral).
 """
 
@@ -49,12 +49,12 @@ __all__ = [
     "MOTION_KINDS",
     "MOTION_PERIOD",
     "PERSON_NAMES",
-    "POSES",
+    "POSTURES",
     "Motion",
     "Person",
     "get_person",
     "limb_capsules",
-    "pose_limb",
+    "posture_limb",
     "sensor_label",
     "transform_capsules",
 ]
@@ -152,14 +152,14 @@ def get_person(name: str) -> Person:
         raise ValueError(f"unknown person {name!r}; expected one of {', '.join(PERSON_NAMES)}") from None
 
 
-_POSE_LIMBS = {
+_POSTURE_LIMBS = {
     "collection_arm": "arm",
     "collection_leg": "leg",
     "dressing": "arm",
     "bathing_arm": "arm",
     "bathing_leg": "leg",
 }
-POSES: tuple[str, ...] = tuple(_POSE_LIMBS)
+POSTURES: tuple[str, ...] = tuple(_POSTURE_LIMBS)
 
 DRESSING_ELBOW_BEND = math.radians(30.0)
 BATHING_FOREARM_TILT = math.radians(60.0)  # below horizontal; the elbow is bent 90 deg
@@ -167,12 +167,12 @@ BATHING_KNEE_BEND = math.radians(30.0)
 FOOT_ELEVATION = math.radians(60.0)  # of the foot's axis above the shin's
 
 
-def pose_limb(pose: str) -> str:
-    """The limb ("arm" or "leg") that `pose` (one of `POSES`) positions."""
+def posture_limb(posture: str) -> str:
+    """The limb ("arm" or "leg") that `posture` (one of `POSTURES`) positions."""
     try:
-        return _POSE_LIMBS[pose]
+        return _POSTURE_LIMBS[posture]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown pose {pose!r}; expected one of {', '.join(POSES)}") from None
+        raise ValueError(f"unknown posture {posture!r}; expected one of {', '.join(POSTURES)}") from None
 
 
 def _direction(elevation: float, heading: float = 0.0) -> np.ndarray:
@@ -183,18 +183,18 @@ def _direction(elevation: float, heading: float = 0.0) -> np.ndarray:
 
 
 @lru_cache(maxsize=128)
-def _rest_joints(person: Person, pose: str) -> np.ndarray:
-    """Joint points (4, 3) of the limb in `pose` before any motion, in the limb root frame
+def _rest_joints(person: Person, posture: str) -> np.ndarray:
+    """Joint points (4, 3) of the limb in `posture` before any motion, in the limb root frame
     (cached, read-only)."""
-    lengths, _ = person.segments(pose_limb(pose))
-    if pose == "collection_arm":
+    lengths, _ = person.segments(posture_limb(posture))
+    if posture == "collection_arm":
         elevations, headings = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    elif pose == "dressing":
+    elif posture == "dressing":
         elevations, headings = (0.0, 0.0, 0.0), (0.0, DRESSING_ELBOW_BEND, DRESSING_ELBOW_BEND)
-    elif pose == "bathing_arm":
+    elif posture == "bathing_arm":
         down = -BATHING_FOREARM_TILT
         elevations, headings = (0.0, down, down), (0.0, math.pi / 2, math.pi / 2)
-    elif pose == "collection_leg":
+    elif posture == "collection_leg":
         elevations, headings = (0.0, 0.0, FOOT_ELEVATION), (0.0, 0.0, 0.0)
     else:  # bathing_leg: thigh_length sin(rise) = shin_length sin(bend - rise) puts the ankle at hip height
         thigh, shin = lengths[0], lengths[1]
@@ -233,17 +233,17 @@ def _smootherstep(x: np.ndarray | float) -> np.ndarray | float:
 class Motion:
     """A smooth (C2), seeded, scripted motion of a limb; a pure function of time and seed.
 
-    - "static": the limb holds its pose.
+    - "static": the limb holds its posture.
     - "vertical": the whole limb tilts about the root (shoulder or hip) so that the hand (foot)
       centre moves up and down by `amplitude * signal(t)`.
-    - "lateral" (arm poses only): the elbow bend changes by `ELBOW_SWING * signal(t)` (more bend
+    - "lateral" (arm postures only): the elbow bend changes by `ELBOW_SWING * signal(t)` (more bend
       as the hand moves towards +y) about the vertical through the elbow, and the arm turns about
       the vertical through the shoulder so that the hand centre moves sideways (along y) by
       `amplitude * signal(t)`.
 
     `signal(t)` stays within [-1, 1]: a seeded sum of three sinusoids (one at 1 / `period`, two
     weaker at about 2x and 3x that frequency) normalised by the sum of their amplitudes, faded in
-    over the first half period with a C2 ramp, so the limb starts at rest in its pose at t = 0.
+    over the first half period with a C2 ramp, so the limb starts at rest in its posture at t = 0.
 
     Fields: `kind` (one of `MOTION_KINDS`), `amplitude` (m, the largest displacement of the hand
     centre), `period` (s, of the main sinusoid), `seed` (chooses the weaker sinusoids and phases).
@@ -321,9 +321,9 @@ def _tilted(joints: np.ndarray, rise: float, amplitude: float) -> np.ndarray:
 
 
 @lru_cache(maxsize=128)
-def _swing_reach(person: Person, pose: str) -> float:
+def _swing_reach(person: Person, posture: str) -> float:
     """How far (m) from the root the hand centre stays, horizontally, at either end of the elbow swing."""
-    joints = _rest_joints(person, pose)
+    joints = _rest_joints(person, posture)
     return min(math.hypot(*_end_centre(_rotate_about_z(joints, b, joints[1]))[:2]) for b in (-ELBOW_SWING, ELBOW_SWING))
 
 
@@ -340,26 +340,26 @@ def _swung(joints: np.ndarray, shift: float, bend: float, amplitude: float, reac
     return _rotate_about_z(bent, turn, np.zeros(3))
 
 
-def limb_capsules(person: Person | str, pose: str, t: float = 0.0, motion: Motion | None = None) -> np.ndarray:
+def limb_capsules(person: Person | str, posture: str, t: float = 0.0, motion: Motion | None = None) -> np.ndarray:
     """The limb's capsules (3, 7) at time `t` (s) in the limb root frame (see the module docstring).
 
     `person` is a `Person` or a name from `PERSON_NAMES`; `motion` None means static. Raises
-    ValueError for an unknown person or pose, a non-finite time, a lateral motion of a leg, or a
+    ValueError for an unknown person or posture, a non-finite time, a lateral motion of a leg, or a
     motion amplitude beyond the limb's reach.
     """
     if not isinstance(person, Person):
         person = get_person(person)
-    limb = pose_limb(pose)
+    limb = posture_limb(posture)
     t = _finite_time(t)
-    joints = _rest_joints(person, pose)
+    joints = _rest_joints(person, posture)
     if motion is not None and motion.kind != "static":
         s = motion.signal(t)
         if motion.kind == "vertical":
             joints = _tilted(joints, motion.amplitude * s, motion.amplitude)
         elif limb == "arm":
-            joints = _swung(joints, motion.amplitude * s, ELBOW_SWING * s, motion.amplitude, _swing_reach(person, pose))
+            joints = _swung(joints, motion.amplitude * s, ELBOW_SWING * s, motion.amplitude, _swing_reach(person, posture))
         else:
-            raise ValueError(f"lateral motion is defined for arm poses only, not {pose!r}")
+            raise ValueError(f"lateral motion is defined for arm postures only, not {posture!r}")
     _, radii = person.segments(limb)
     capsules = np.empty((len(joints) - 1, 7))
     capsules[:, :3], capsules[:, 3:6], capsules[:, 6] = joints[:-1], joints[1:], radii

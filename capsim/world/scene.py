@@ -1,16 +1,16 @@
 """The MuJoCo world: a PR2-style right arm holding the capacitive sensing tool over a person's limb.
 
 `build_scene` composes one model from `assets/pr2_right_arm.xml`, `assets/sensor_tool.xml` and a
-person's limb in a pose (from `capsim.world.human`). The limb is three mocap capsules (proximal ->
+person's limb in a posture (from `capsim.world.human`). The limb is three mocap capsules (proximal ->
 distal) that follow the scripted motion exactly: the robot cannot push them, but they collide
 with the tool, so the force/torque sensor feels them.
 
-Where the person sits: each pose has a `Placement`, a heading and a centre in the robot's base
+Where the person sits: each posture has a `Placement`, a heading and a centre in the robot's base
 frame, and a torso lift. The limb root is turned about the vertical so that the traversal (hand
 to shoulder for the arm, thigh to ankle for the leg) runs along the heading, then shifted so that
 the centre of the traversal's bounding box (on the limb axis) lands on the placement's centre.
 The rule depends only on the limb's own geometry, so it adapts to every person's size and to the
-bend of the pose. The person is on the robot's right with the limb crossing in front of it
+bend of the posture. The person is on the robot's right with the limb crossing in front of it
 (heading -y, about 0.5 m ahead); a task traversal's centre lies some 0.35 m to the right of the
 shoulder, because the wrist trails the sensor by 0.35 m. The numbers come from a search over
 headings, centres and heights in which inverse kinematics reached every traversal point at 1,
@@ -78,17 +78,17 @@ DEFAULT_COVER: dict[str, Cover] = {
     "bathing_arm": "wet_cloth",
     "bathing_leg": "wet_cloth",
 }
-"""The tool's cover in each pose (`capsim.constants.COVERS`)."""
+"""The tool's cover in each posture (`capsim.constants.COVERS`)."""
 _COVER_BODIES = {"gown": "sleeve", "wet_cloth": "washcloth"}
 """The body of assets/sensor_tool.xml that each cover attaches to the tool."""
 
 @dataclass(frozen=True)
 class Placement:
-    """Where a pose's traversal sits relative to the robot.
+    """Where a posture's traversal sits relative to the robot.
 
     heading: world yaw (rad) of the traversal's overall horizontal direction.
     centre: world point (m) for the centre of the traversal's bounding box on the limb axis.
-    torso_lift: PR2 torso lift (m) for this pose, in TORSO_LIFT_RANGE.
+    torso_lift: PR2 torso lift (m) for this posture, in TORSO_LIFT_RANGE.
     """
 
     heading: float
@@ -105,11 +105,11 @@ PLACEMENTS: dict[str, Placement] = {
 }
 
 
-def limb_root_transform(person: human.Person | str, pose: str) -> np.ndarray:
-    """World <- limb-root transform (4x4) that places the person's limb for a pose (module doc)."""
-    limb = human.pose_limb(pose)
-    placement = PLACEMENTS[pose]
-    points = axis_points(human.limb_capsules(person, pose), limb)
+def limb_root_transform(person: human.Person | str, posture: str) -> np.ndarray:
+    """World <- limb-root transform (4x4) that places the person's limb for a posture (module doc)."""
+    limb = human.posture_limb(posture)
+    placement = PLACEMENTS[posture]
+    points = axis_points(human.limb_capsules(person, posture), limb)
     travel = points[-1] - points[0]
     yaw = placement.heading - np.arctan2(travel[1], travel[0])
     c, s = np.cos(yaw), np.sin(yaw)
@@ -125,10 +125,10 @@ def limb_root_transform(person: human.Person | str, pose: str) -> np.ndarray:
 class Scene:
     """A built world: the MuJoCo model and data plus named accessors (make one with `build_scene`).
 
-    The limb follows `human.limb_capsules(person, pose, t, motion)` placed by `limb_root`;
+    The limb follows `human.limb_capsules(person, posture, t, motion)` placed by `limb_root`;
     `set_time` and `step` keep the mocap capsules on the script.
 
-    Attributes: model, data, person (`human.Person`), pose, limb ("arm" or "leg"), cover,
+    Attributes: model, data, person (`human.Person`), posture, limb ("arm" or "leg"), cover,
     motion, limb_root (world <- limb root, 4x4), arm_joint_names (ARM_JOINTS), arm_qpos_index
     (their qpos addresses), limb_geom_names (LIMB_GEOMS) and robot_geom_names (the robot's
     geoms that collide with the limb, all but the washcloth's elements (`capsim.world.washcloth`),
@@ -139,7 +139,7 @@ class Scene:
         self,
         model: mujoco.MjModel,
         person: human.Person,
-        pose: str,
+        posture: str,
         cover: Cover,
         motion: human.Motion | None,
         limb_root: np.ndarray,
@@ -147,8 +147,8 @@ class Scene:
         self.model = model
         self.data = mujoco.MjData(model)
         self.person = person
-        self.pose = pose
-        self.limb = human.pose_limb(pose)
+        self.posture = posture
+        self.limb = human.posture_limb(posture)
         self.cover = cover
         self.motion = motion
         self.limb_root = np.array(limb_root, dtype=float)
@@ -178,7 +178,7 @@ class Scene:
         self._ft_force_reading = self.data.sensordata[force_address:force_address + 3]
         self._site_ids: dict[str, int] = {}
         # Validates limb_root once; the hot path below applies it directly.
-        self._rest_capsules = human.transform_capsules(human.limb_capsules(person, pose), limb_root)
+        self._rest_capsules = human.transform_capsules(human.limb_capsules(person, posture), limb_root)
         self._scripted_at: float | None = None
         self._scripted = self._rest_capsules
         self.set_time(0.0)
@@ -196,7 +196,7 @@ class Scene:
             capsules = self._rest_capsules.copy()
         else:
             if t != self._scripted_at:  # the script at the last time asked (placed every physics step, read after it)
-                self._scripted = capsules_to_parent(human.limb_capsules(self.person, self.pose, t, self.motion),
+                self._scripted = capsules_to_parent(human.limb_capsules(self.person, self.posture, t, self.motion),
                                                     self.limb_root)
                 self._scripted_at = t
             capsules = self._scripted.copy()
@@ -358,7 +358,7 @@ def _add_room(spec: mujoco.MjSpec) -> None:
 
 def build_scene(
     person: str = "training",
-    pose: str = "dressing",
+    posture: str = "dressing",
     *,
     cover: Cover | Literal["auto"] = "auto",
     motion: human.Motion | None = None,
@@ -366,38 +366,38 @@ def build_scene(
     torso_lift: float | None = None,
     start_height: float = 0.05,
 ) -> Scene:
-    """Build the world for a person in a pose, with the arm holding the sensor at `start_pose`.
+    """Build the world for a person in a posture, with the arm holding the sensor at `start_pose`.
 
-    cover: "none", "gown" (the sleeve), "wet_cloth" (the washcloth) or "auto" (DEFAULT_COVER of the pose).
-    limb_root: world <- limb-root transform (4x4); default `limb_root_transform(person, pose)`.
-    torso_lift: metres in TORSO_LIFT_RANGE; default the pose's Placement.
+    cover: "none", "gown" (the sleeve), "wet_cloth" (the washcloth) or "auto" (DEFAULT_COVER of the posture).
+    limb_root: world <- limb-root transform (4x4); default `limb_root_transform(person, posture)`.
+    torso_lift: metres in TORSO_LIFT_RANGE; default the posture's Placement.
     start_height: sensor height (m) above the limb at `start_pose`, where inverse kinematics
     places the arm. A start the arm cannot reach raises ValueError.
     """
     subject = human.get_person(person)
-    if pose not in human.POSES:
-        raise ValueError(f"unknown pose {pose!r}; expected one of {human.POSES}")
+    if posture not in human.POSTURES:
+        raise ValueError(f"unknown posture {posture!r}; expected one of {human.POSTURES}")
     if cover == "auto":
-        cover = DEFAULT_COVER[pose]
+        cover = DEFAULT_COVER[posture]
     if cover not in COVERS:
         raise ValueError(f"unknown cover {cover!r}; expected one of {COVERS} or 'auto'")
-    lift = PLACEMENTS[pose].torso_lift if torso_lift is None else float(torso_lift)
+    lift = PLACEMENTS[posture].torso_lift if torso_lift is None else float(torso_lift)
     if not TORSO_LIFT_RANGE[0] <= lift <= TORSO_LIFT_RANGE[1]:
         raise ValueError(f"torso_lift must be in {TORSO_LIFT_RANGE} m, got {lift}")
-    root = limb_root_transform(subject, pose) if limb_root is None else np.asarray(limb_root, dtype=float)
+    root = limb_root_transform(subject, posture) if limb_root is None else np.asarray(limb_root, dtype=float)
     if root.shape != (4, 4) or not np.all(np.isfinite(root)) or not np.allclose(root[3], [0, 0, 0, 1]):
         raise ValueError("limb_root must be a finite 4x4 homogeneous transform")
 
     spec = _robot_spec(cover, lift)
     spec.option.timestep = TIMESTEP
-    _add_limb(spec, human.limb_capsules(subject, pose, 0.0, motion))
+    _add_limb(spec, human.limb_capsules(subject, posture, 0.0, motion))
     _add_room(spec)
-    scene = Scene(spec.compile(), subject, pose, cover, motion, root)
+    scene = Scene(spec.compile(), subject, posture, cover, motion, root)
 
-    result = solve_ik(scene.model, start_pose(scene.limb_capsules_world(0.0), pose, start_height))
+    result = solve_ik(scene.model, start_pose(scene.limb_capsules_world(0.0), posture, start_height))
     if not result.converged:
         raise ValueError(
-            f"the arm cannot reach the start of the {pose} run for {person}: "
+            f"the arm cannot reach the start of the {posture} run for {person}: "
             f"{result.position_error * 1000:.1f} mm, {result.rotation_error:.3f} rad from the target"
         )
     scene.set_joint_positions(result.q[scene.arm_qpos_index])

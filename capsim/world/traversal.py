@@ -163,11 +163,11 @@ def location_pose(capsules: np.ndarray, location: str, height: float) -> np.ndar
     return surface_pose(capsules[index], fraction, height, travel_direction(limb))
 
 
-def start_pose(capsules: np.ndarray, pose: str, height: float) -> np.ndarray:
+def start_pose(capsules: np.ndarray, posture: str, height: float) -> np.ndarray:
     """Sensor pose (4x4) where a run starts, `height` above the limb: the start of the traversal,
-    or for the data-collection poses the first location of the limb (wrist or ankle)."""
-    limb = human.pose_limb(pose)
-    if pose.startswith("collection"):
+    or for the data-collection postures the first location of the limb (wrist or ankle)."""
+    limb = human.posture_limb(posture)
+    if posture.startswith("collection"):
         return location_pose(capsules, LIMB_LOCATIONS[limb][0], height)
     return traversal_pose(capsules, limb, 0.0, height)
 

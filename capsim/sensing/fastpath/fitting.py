@@ -2,7 +2,7 @@
 
 An ensemble of MLPs (torch) learns the changes of the network seen from the electrodes and the
 limb (the Maxwell matrix for bare electrodes, which the gown uses too; the wet cloth's complex
-admittance with the cloth nodes eliminated) from solved poses (`capsim.sensing.fastpath.poses`),
+admittance with the cloth nodes eliminated) from solved poses (`capsim.sensing.fastpath.solves`),
 with the layout's two mirror symmetries as augmentation and a second loss term on the readings
 themselves (`ReadingsLoss`). The members are fitted side by side on worker processes, with the
 same result for any number of them.
@@ -19,7 +19,7 @@ from capsim.constants import N_ELECTRODES
 from capsim.sensing.circuit import measure
 from capsim.sensing.fastpath import features
 from capsim.sensing.fastpath import surrogate as fastpath
-from capsim.sensing.fastpath.poses import PF, PoseSet, geometry_sensor, tolerance
+from capsim.sensing.fastpath.solves import PF, PoseSet, geometry_sensor, tolerance
 from capsim.sensing.sensor import Sensor
 
 __all__ = ["INPUT_STD_FLOOR", "READINGS_WEIGHT", "WEIGHT_DECAY", "ReadingsLoss", "circuit_readings", "decode_torch",

@@ -268,7 +268,7 @@ def capacitance(sensor, capsules: np.ndarray, mode: str) -> np.ndarray:
 
 FIT_RANGE = 0.2
 """Metres from the sensor origin to the limb's surface within which the surrogate answers on its
-own. Its training poses (`capsim.sensing.limb_poses.TRAINING_RANGES`) put the limb up to 18 cm below the
+own. Its training poses (`capsim.sensing.limb_samples.TRAINING_RANGES`) put the limb up to 18 cm below the
 plate and 13 cm to the side; there the limb adds ~0.4 count to a pin, and its change keeps
 falling about as the inverse square of the distance (0.37, 0.25, 0.17 count at 20, 25, 30 cm,
 bare plate)."""

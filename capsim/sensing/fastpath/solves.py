@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from capsim import fileio
-from capsim.sensing import limb_poses
+from capsim.sensing import limb_samples
 from capsim.sensing.sensor import Sensor
 
 __all__ = ["PoseSet", "generate", "geometry_sensor", "load_poses", "solve_pose", "tolerance"]
@@ -48,13 +48,13 @@ def solve_pose(geometry: str, capsules: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def chunk_poses(seed: int, chunk: int, ranges: limb_poses.PoseRanges) -> list[tuple[str, np.ndarray]]:
+def chunk_poses(seed: int, chunk: int, ranges: limb_samples.PoseRanges) -> list[tuple[str, np.ndarray]]:
     """The poses of one chunk: a pure function of (seed, chunk)."""
     rng = np.random.default_rng([seed, chunk])
-    return [limb_poses.sample_limb(rng, ranges) for _ in range(CHUNK)]
+    return [limb_samples.sample_limb(rng, ranges) for _ in range(CHUNK)]
 
 
-def _solve_chunk(args: tuple[str, int, int, limb_poses.PoseRanges, Path]) -> Path:
+def _solve_chunk(args: tuple[str, int, int, limb_samples.PoseRanges, Path]) -> Path:
     geometry, seed, chunk, ranges, out = args
     path = out / f"chunk_{chunk:05d}.npz"
     if path.exists():
@@ -76,7 +76,7 @@ def _solve_chunk(args: tuple[str, int, int, limb_poses.PoseRanges, Path]) -> Pat
     return path
 
 
-def generate(out: Path, geometry: str, samples: int, seed: int, ranges: limb_poses.PoseRanges, workers: int) -> None:
+def generate(out: Path, geometry: str, samples: int, seed: int, ranges: limb_samples.PoseRanges, workers: int) -> None:
     """Solve `samples` random poses into `out` (resumable), with a progress bar."""
     from tqdm import tqdm
 
