@@ -1,2 +1,3 @@
 """Learning the limb's pose from the readings: Algorithm 1's data collection (`collection`), the
-dataset format (`dataset`) and the paper's MLP with its checkpoints (`network`)."""
+dataset format (`dataset`), the paper's MLP with its checkpoints (`network`), its training
+(`training`) and the estimator choice a trial runs (`estimators`)."""

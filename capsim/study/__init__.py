@@ -1,1 +1,2 @@
-"""Many trials: the paper's evaluation with its report and figures (`evaluation`)."""
+"""Many trials: the paper's evaluation (`evaluation`) with its table and figures (`report`), and
+sweeps of it over a grid on Ray (`sweeps`, reported by `sweep_report`)."""
