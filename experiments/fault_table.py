@@ -65,7 +65,7 @@ def closing_speed(job: dict, world: World, metrics: dict, series: dict, fault: F
     onset = WINDOW / SAMPLE_RATE_HZ + metrics["fault_at_s"]  # scene time: the traverse starts after one window
     motion = None if scenario.motion == "static" else human.Motion(
         scenario.motion, amplitude=world.motion_amplitude_m, period=world.motion_period_s, seed=metrics["seed"])
-    scene = scenes.build_scene(job["participant"], scenario.pose, motion=motion, start_height=scenario.task.start_height)
+    scene = scenes.build_scene(job["participant"], scenario.posture, motion=motion, start_height=scenario.task.start_height)
     ticks = np.asarray(series["tick_time_s"])
     k = int(np.argmin(np.abs(ticks - metrics["fault_at_s"])))
     positions = np.asarray(series["tick_sensor_position_m"])
@@ -220,6 +220,7 @@ def report(trials: list[dict], cells: list[dict], config: dict) -> str:
     n = f"{config['participants']} participants x {config['trials']} trials"
     seeds = ", ".join(str(s) for s in config["seeds"])
     missing = config["trials_planned"] - config["trials_run"]
+    defaults = [c for c in cells if c["fault"] not in config["extra_faults"]]
     lines = [
         "# Fault table",
         "",
@@ -232,11 +233,16 @@ def report(trials: list[dict], cells: list[dict], config: dict) -> str:
         "the peak over every 2 ms physics step, against the force threshold + 1 N (11 N dressing, 21 N bathing). "
         "`python experiments/fault_table.py` writes this file and fault_table.json.",
         "",
+        *([f"- At the defaults, cells with every trial's peak force within the threshold + 1 N: "
+           f"{sum(c['within_limit'] == c['trials'] for c in defaults)} / {len(defaults)}; trials: "
+           f"{sum(c['within_limit'] for c in defaults)} / {sum(c['trials'] for c in defaults)}. With the added "
+           f"faults ({', '.join(f'`{f}`' for f in config['extra_faults'])}), every cell:"]
+          if config["extra_faults"] else []),
         f"- Cells with every trial's peak force within the threshold + 1 N: "
         f"{sum(c['within_limit'] == c['trials'] for c in cells)} / {len(cells)}; trials: "
         f"{sum(c['within_limit'] for c in cells)} / {sum(c['trials'] for c in cells)}.",
-        f"- Sensor faults detected: {sum(c['detected'] for c in sensor)} / {sum(c['trials'] for c in sensor)} trials; "
-        f"latency {_number(min(latencies, default=None))}-{_number(max(latencies, default=None))} s.",
+        f"- Sensor faults detected: {sum(c['detected'] for c in sensor)} / {sum(c['trials'] for c in sensor)} trials"
+        + (f"; latency {min(latencies):.2f}-{max(latencies):.2f} s." if latencies else "."),
         f"- False detections in fault-free trials: {sum(c['detected'] for c in clean)} / "
         f"{sum(c['trials'] for c in clean)} (model and ground truth, every scenario).",
         "",
@@ -297,6 +303,13 @@ def report(trials: list[dict], cells: list[dict], config: dict) -> str:
                 f"| {_number(j.get('tool_speed_m_s'))} | {_number(c.get('contact_s'))} "
                 f"| {_number(c.get('contact_speed_m_s'))} | {_number(remaining, 1)} |")
     lines += _contact_table(contact_speeds(trials))
+    if any("jerk" in t for t in trials):
+        lines += ["", "Why a fast jerk overshoots: the rate-aware stop trips within a physics step or two of contact, "
+                  "but the scripted limb does not yield, and the arm's yield has to bring the tool up to the limb's "
+                  "speed first. Until it has, the limb overlaps the tool; past about a centimetre it reaches the "
+                  "tool's rigid post, or a second segment (the hand) presses on the pad, and the force jumps within "
+                  "a few tens of milliseconds. A limb that meets the tool slowly, or late in the jerk with little of "
+                  "it to come, leaves the arm the time."]
     lines += ["", "A jerk is a motion of the person, not a sensor fault: the monitor is not expected to flag it; "
               "the rate-aware force stop and the compliant retreat answer it.", ""]
     return "\n".join(lines)
@@ -312,19 +325,23 @@ def _label(fault: str) -> str:
 
 
 def contact_speeds(trials: list[dict]) -> list[dict]:
-    """Per jerk and scenario: how many trials held (peak force within the threshold + 1 N) and the
+    """Per jerk and scenario: the fastest limb into the tool at the onset (the jerk's peak speed and the
+    scripted motion's, m/s), how many trials held (peak force within the threshold + 1 N) and the
     fastest of them at contact (m/s), how many went over, at what speeds and with how much of the
     jerk still to come (m) (`contact`)."""
     groups: dict[tuple, list[tuple]] = {}
     for t in trials:
         met = t.get("jerk", {}).get("contact")
         if met:
-            groups.setdefault((t["fault"], t["scenario"]), []).append((t["within_limit"], met))
+            groups.setdefault((t["fault"], t["scenario"]), []).append(
+                (t["within_limit"], {**met, "onset_speed_m_s": t["jerk"]["closing_speed_m_s"]}))
     rows = []
     for (fault, scenario), group in groups.items():
         held = [m["contact_speed_m_s"] for ok, m in group if ok]
         over = [m for ok, m in group if not ok]
-        rows.append({"fault": fault, "scenario": scenario, "held": len(held), "fastest_held_m_s": max(held, default=None),
+        rows.append({"fault": fault, "scenario": scenario,
+                     "peak_speed_m_s": max(m["onset_speed_m_s"] for _, m in group),
+                     "held": len(held), "fastest_held_m_s": max(held, default=None),
                      "over": len(over),
                      "over_m_s": [min(m["contact_speed_m_s"] for m in over), max(m["contact_speed_m_s"] for m in over)]
                      if over else None,
@@ -339,13 +356,15 @@ def _contact_table(rows: list[dict]) -> list[str]:
     lines = ["", "## The limb's speed into the tool at contact, per jerk", "",
              "Held: trials within the threshold + 1 N; over: the others. In bathing the cloth already presses on "
              "the skin, so the limb meets the tool as the jerk starts and the stop has to take the jerk's whole speed.",
-             "", "| jerk | scenario | held | fastest held m/s | over | over at m/s | over with cm still to come |",
-             "|---|---|---|---|---|---|---|"]
+             "", "| jerk | scenario | jerk's peak + scripted m/s, max | held | fastest held at contact m/s | over "
+             "| over at contact m/s | over with cm still to come |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         speeds = "-" if r["over_m_s"] is None else f"{r['over_m_s'][0]:.2f}-{r['over_m_s'][1]:.2f}"
         left = "-" if r["over_remaining_m"] is None else \
             f"{100 * r['over_remaining_m'][0]:.1f}-{100 * r['over_remaining_m'][1]:.1f}"
-        lines.append(f"| {_label(r['fault'])} | {r['scenario']} | {r['held']} | {_number(r['fastest_held_m_s'])} "
+        lines.append(f"| {_label(r['fault'])} | {r['scenario']} | {r['peak_speed_m_s']:.2f} | {r['held']} "
+                     f"| {_number(r['fastest_held_m_s'])} "
                      f"| {r['over']} | {speeds} | {left} |")
     return lines
 
@@ -424,7 +443,7 @@ def main() -> None:
     cells = summarise(trials)
     shown = {cover: os.path.relpath(path, Path(__file__).resolve().parent.parent) for cover, path in models.items()}
     config = {"models": shown, "arm_gains": args.arm_gains, "seeds": args.seeds, "participants": args.participants,
-              "participant_names": list(participants), "trials": args.trials, "trials_planned": len(jobs),
+              "participant_names": list(participants), "trials": args.trials, "extra_faults": args.fault, "trials_planned": len(jobs),
               "trials_run": len(trials)}
     text = report(trials, cells, config)
     over = [{k: v for k, v in t.items() if k != "events"} for t in trials if not t["within_limit"]]
