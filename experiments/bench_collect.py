@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capsim import collect, constants, fileio
+from capsim import constants, fileio
 from capsim.constants import CONTROL_PERIOD
-from capsim.learning import collection
+from capsim.learning import collection, recording
 from capsim.sensing.sensor import Sensor
 from capsim.world import control, human, traversal
 from capsim.world import scene as scenes
@@ -94,8 +94,8 @@ def main() -> None:
     logging.getLogger("capsim.world.control").setLevel(logging.ERROR)  # safety stops are counted, not logged
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder:
-        args = collect.Args(out=Path(folder) / "data", iterations=ns.iterations, workers=ns.workers, cover=ns.cover)
-        summary = collect.collect(args, progress=False)
+        args = recording.Args(out=Path(folder) / "data", iterations=ns.iterations, workers=ns.workers, cover=ns.cover)
+        summary = recording.collect(args, progress=False)
     load_after = os.getloadavg()
     stages = per_sample_costs(ns.cover)
     physics = physics_only()

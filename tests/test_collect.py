@@ -17,8 +17,6 @@ import numpy as np
 import pytest
 
 from capsim import collect, constants
-from capsim.collect import Args
-from capsim.collect import collect as run_collection
 from capsim.constants import TARGET_HIGH, TARGET_LOW
 from capsim.errors import ConfigurationError
 from capsim.learning import collection, dataset
@@ -30,6 +28,8 @@ from capsim.learning.collection import (
     Site,
     draw_iteration,
 )
+from capsim.learning.recording import Args
+from capsim.learning.recording import collect as run_collection
 from capsim.sensing import limb_samples
 from capsim.sensing.layout import electrode_centers, plate_clearance
 from capsim.sensing.readout import ReadoutConfig, Teensy
