@@ -10,8 +10,8 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["COVERS", "CONTROL_PERIOD", "Cover", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES", "SAMPLE_RATE_HZ", "TARGET_HIGH",
-           "TARGET_LOW", "WINDOW"]
+__all__ = ["COVERS", "CONTROL_PERIOD", "Cover", "LABEL_NAMES", "LABEL_UNITS", "N_CHANNELS", "N_ELECTRODES",
+           "SAMPLE_RATE_HZ", "TARGET_HIGH", "TARGET_LOW", "WINDOW"]
 
 Cover = Literal["none", "gown", "wet_cloth"]
 COVERS = ("none", "gown", "wet_cloth")

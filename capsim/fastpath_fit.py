@@ -9,9 +9,9 @@
 Regenerates the shipped fast path: `python -m capsim.fastpath_fit --geometry bare --samples 3200
 --members 4` and `python -m capsim.fastpath_fit --geometry cloth --samples 3200 --members 2`;
 the reference solves take about 45 and 100 minutes of two cores (0.8 s and 3 s of one core per
-pose), each member's fit about 4 minutes of one core, the members side by side on the workers. The validation sets in experiments/data/ come from
-`--validation --seed 1 --samples 504`. Bad input, such as a damaged file of solved poses in
---data: one line on stderr, exit status 2.
+pose), each member's fit about 4 minutes of one core, the members side by side on the workers.
+The validation sets in experiments/data/ come from `--validation --seed 1 --samples 504`. Bad
+input, such as a damaged file of solved poses in --data: one line on stderr, exit status 2.
 """
 
 from __future__ import annotations

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["TEMPORARY_SUFFIXES", "atomic_savez", "atomic_torch_save", "atomic_write_json", "atomic_write_set",
-           "atomic_write_text", "atomic_write_with", "json_text", "load_arrays", "remove_temporaries_of", "remove_temporary_files", "torch_bytes"]
+           "atomic_write_text", "atomic_write_with", "json_text", "load_arrays", "remove_temporaries_of",
+           "remove_temporary_files", "torch_bytes"]
 
 Writer = Callable[[io.BufferedWriter], object]
 

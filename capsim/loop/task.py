@@ -39,8 +39,8 @@ action in, one control period (0.1 s) of physics and sensing, the task's watch; 
 
 Adding a task: subclass `Task`, set its attributes and write `make_watch`, `after_step`,
 `success` and `metrics` (and `prepare_scene`, `initialize_episode`, `failure`, `info` for the
-env's info and `record_frame` for the recording where it needs them); then give it scenarios in `capsim.loop.trial.SCENARIOS` and, for an env, an id in
-`capsim.ENVIRONMENTS`.
+env's info and `record_frame` for the recording where it needs them); then give it scenarios in
+`capsim.loop.trial.SCENARIOS` and, for an env, an id in `capsim.ENVIRONMENTS`.
 
 The world (`World`): the human motion's period and amplitude (`capsim.world.human.Motion`), the
 Teensy readout (`capsim.sensing.readout.ReadoutConfig`: noise, per-pin and common drift), the gown
