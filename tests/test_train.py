@@ -383,3 +383,22 @@ def test_sigterm_removes_the_temporary_files(tmp_path):
     assert stderr.strip().splitlines()[-1] == "python -m capsim.train: interrupted; run the same command again to resume"
     assert "Traceback" not in stderr
     assert _files(tmp_path) == [progress_path(out).name, "data"]
+
+
+def test_the_best_validation_epoch_is_kept(tmp_path, monkeypatch):
+    """The estimator carries the weights of the epoch with the lowest validation loss, not the last."""
+    data = dataset.load(write_synthetic(tmp_path / "data", locations=("wrist",), iterations=8, chunk=4))
+    train, val = split_by_trajectory(data.trajectory, 0.25, seed=0)
+    losses, weights = iter([0.5, 0.3, 0.4]), []
+
+    def scripted(network, *args):
+        weights.append({name: value.detach().clone() for name, value in network.state_dict().items()})
+        return next(losses)
+
+    monkeypatch.setattr(training, "_mean_loss", scripted)
+    estimator, record = training.fit(data, train, val, Recipe(epochs=3), tmp_path / ".progress")
+    assert record["best_epoch"] == estimator.info["best_epoch"] == 2
+    assert estimator.info["best_val_loss"] == 0.3 and estimator.info["final_val_loss"] == 0.4
+    for name, value in estimator.network.state_dict().items():
+        torch.testing.assert_close(value, weights[1][name], rtol=0, atol=0)
+    assert any(not torch.equal(value, weights[2][name]) for name, value in estimator.network.state_dict().items())

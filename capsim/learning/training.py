@@ -162,6 +162,9 @@ def _load_progress(path: Path, key: dict) -> dict | None:
     if not isinstance(state, dict) or state.get("key") != key:
         raise ValueError(f"{path} holds the state of a training run with other data or flags; "
                          "delete it or repeat that run's flags")
+    if "best" not in state:
+        raise ValueError(f"{path} holds the state of an older training run without its best epoch; "
+                         "delete it to start over")
     return state
 
 
@@ -169,6 +172,8 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, recipe: Recipe, progr
         device: str = "cpu") -> tuple[Estimator, dict]:
     """Train the estimator on the windows `train` (validation loss on `val` after every epoch) and
     fit the baseline on them; returns both with the training record (losses per epoch, wall time).
+    The estimator carries the weights of the epoch with the lowest validation loss (its number in
+    `info["best_epoch"]`), not necessarily the last epoch's.
 
     After every epoch the state (weights, optimiser, batch-order generator, losses) is saved
     atomically to `progress` (`progress_path`); a run started again with the same data and recipe
@@ -193,6 +198,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, recipe: Recipe, progr
     history: dict[str, list[float]] = {"train_loss": [], "val_loss": []}
     key = _progress_key(data, recipe)
     earlier_wall_time = 0.0
+    best: dict = {"epoch": 0, "val_loss": math.inf, "network": None}
     state = _load_progress(progress, key)
     if state is not None:
         network.load_state_dict(state["network"])
@@ -201,6 +207,7 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, recipe: Recipe, progr
         augment.generator.set_state(state["augment_generator"])
         history = {name: list(values) for name, values in state["history"].items()}
         earlier_wall_time = state["wall_time_s"]
+        best = state["best"]
     done = len(history["train_loss"])
     with tqdm(total=recipe.epochs * steps, initial=done * steps, desc="training", unit="step",
               dynamic_ncols=True) as bar:
@@ -218,13 +225,17 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, recipe: Recipe, progr
             network.eval()
             history["train_loss"].append(total.item() / len(train))
             history["val_loss"].append(_mean_loss(network, stream, starts[val_t], labels[val_t], h))
+            if not math.isfinite(best["val_loss"]) or history["val_loss"][-1] < best["val_loss"]:
+                best = {"epoch": epoch, "val_loss": history["val_loss"][-1],
+                        "network": {name: value.detach().clone() for name, value in network.state_dict().items()}}
             bar.set_postfix(epoch=epoch, loss=f"{history['train_loss'][-1]:.4f}", val=f"{history['val_loss'][-1]:.4f}")
             state = {"key": key, "network": network.state_dict(), "optimiser": optimiser.state_dict(),
                      "generator": generator.get_state(), "augment_generator": augment.generator.get_state(),
-                     "history": history,
+                     "history": history, "best": best,
                      "wall_time_s": earlier_wall_time + time.perf_counter() - started}
             fileio.atomic_torch_save(progress, state)
 
+    network.load_state_dict(best["network"])
     free = float(np.mean([data.meta["free_space_counts"][e] for e in CENTRE_ELECTRODES]))
     windows = data.windows.subset(train)
     increase = _chunked(windows, lambda w: HeightBaseline.increase(w, free), "baseline features")
@@ -235,10 +246,11 @@ def fit(data: Dataset, train: np.ndarray, val: np.ndarray, recipe: Recipe, progr
         "val_trajectories": len(np.unique(data.trajectory[val])),
         "steps": recipe.epochs * steps, "loss_curve": history,
         "wall_time_s": earlier_wall_time + time.perf_counter() - started,
-        "resumed_after_epoch": done,
+        "resumed_after_epoch": done, "best_epoch": best["epoch"],
     }
     info = {**asdict(recipe), "data_seed": data.meta["seed"], "capsim_version": __version__,
-            "train_windows": len(train), "final_val_loss": history["val_loss"][-1]}
+            "train_windows": len(train), "final_val_loss": history["val_loss"][-1],
+            "best_epoch": best["epoch"], "best_val_loss": best["val_loss"]}
     estimator = Estimator(network, norm, data.meta["sensor"], baseline, h, readings.shape[1], info=info)
     return estimator, record
 
@@ -292,7 +304,9 @@ def _markdown(report: dict) -> str:
         f"validation {t['val_windows']} windows, {t['val_trajectories']} trajectories held out whole) for "
         f"{t['epochs']} epoch{'s' * (t['epochs'] != 1)}, batch {t['batch_size']}, Adam lr {t['lr']}, seed {t['seed']}, "
         f"on {t['device']} ({t['threads']} CPU threads) in {t['wall_time_s']:.0f} s. Final loss (MSE of standardised labels): train "
-        f"{t['loss_curve']['train_loss'][-1]:.4f}, validation {t['loss_curve']['val_loss'][-1]:.4f}.",
+        f"{t['loss_curve']['train_loss'][-1]:.4f}, validation {t['loss_curve']['val_loss'][-1]:.4f}. The checkpoint "
+        f"holds epoch {t['best_epoch']}, the lowest validation loss "
+        f"({t['loss_curve']['val_loss'][t['best_epoch'] - 1]:.4f}); the evaluations below are of it.",
         "",
         f"Baseline (height only): p_z = {b['alpha']:.4g} m counts / (x + {b['beta']:.4g} counts), x = mean reading of "
         f"electrodes {b['electrodes']} over the window minus {b['free_space_counts']:.1f} counts (free space).",
