@@ -22,7 +22,7 @@ stuck         a pin repeats the same count for as many frames as its noise makes
 training      a reading further than `max_training_z` standard deviations from the mean of the
               estimator's training set (only with a trained estimator's normalisation)
 estimate      the estimate outside the training range S widened by `estimate_margin` of its
-              width on each side, for `estimate_ticks` ticks in a row (`capsim.learning.collection`'s
+              width on each side, for `estimate_ticks` ticks in a row (`capsim.constants`'
               TARGET_LOW / TARGET_HIGH), or not finite
 ============= =================================================================================
 
