@@ -2,7 +2,7 @@
 
 A `PoseEstimator` maps a reading window (50, 6) in counts to y_hat = (p_y, p_z, theta_y,
 theta_z); its `normalisation` is the training normalisation of a trained network (the sensor-fault
-monitor calibrates on it) and None for the others. The four (`ESTIMATORS`):
+monitor calibrates on it) and None for the others. The five (`ESTIMATORS`):
 
 | name         | class       | what it reports                                                         |
 |--------------|-------------|-------------------------------------------------------------------------|
@@ -10,6 +10,7 @@ monitor calibrates on it) and None for the others. The four (`ESTIMATORS`):
 | baseline     | HeightOnly  | the single-electrode height model of the same checkpoint; p_y = theta = 0 |
 | ground-truth | GroundTruth | the scene's label: an upper bound on what sensing can do                |
 | open-loop    | OpenLoop    | y_desired: no sensing, the tool moves in a straight line                |
+| likelihood   | Likelihood  | the MAP pose under the fast path and the readout model (`likelihood`)   |
 
 `make_estimator` builds one by name. A checkpoint is loaded once per process and file version
 (`load_checkpoint`), however many trials use it. A new estimator is a class with `name`,
@@ -27,17 +28,20 @@ import numpy as np
 
 from capsim.constants import N_CHANNELS, WINDOW
 from capsim.errors import ConfigurationError
+from capsim.learning.likelihood import Likelihood
 from capsim.learning.network import (
     Estimator,
     HeightBaseline,
     Normalisation,
     load_estimator,
 )
+from capsim.sensing.readout import ReadoutConfig
+from capsim.sensing.sensor import Sensor
 
 __all__ = ["BASELINES", "ESTIMATORS", "TRAINED", "GroundTruth", "HeightOnly", "Model", "OpenLoop", "PoseEstimator",
            "load_checkpoint", "make_estimator"]
 
-ESTIMATORS = ("model", "baseline", "ground-truth", "open-loop")
+ESTIMATORS = ("model", "baseline", "ground-truth", "open-loop", "likelihood")
 """The estimators by name (module docstring)."""
 BASELINES = ("baseline", "open-loop")
 """The estimators a study runs beside the main one for comparison."""
@@ -127,11 +131,15 @@ def _load(path: Path, resolved: Path, version: tuple[int, int] | None, cover: st
     return load_estimator(path, expect_window=WINDOW, expect_channels=N_CHANNELS, expect_sensor={"cover": cover})
 
 
-def make_estimator(name: str, *, model: Path, cover: str, desired: np.ndarray) -> PoseEstimator:
+def make_estimator(name: str, *, model: Path, cover: str, desired: np.ndarray, sensor: Sensor | None = None,
+                   readout: ReadoutConfig | None = None) -> PoseEstimator:
     """The estimator `name` (one of ESTIMATORS): model and baseline read the checkpoint `model` for
-    the sensor `cover` (`load_checkpoint`), open-loop reports `desired`."""
+    the sensor `cover` (`load_checkpoint`), open-loop reports `desired`, likelihood models `sensor`
+    (default `Sensor(cover=cover)`) read through `readout` (default `ReadoutConfig()`)."""
     if name == "ground-truth":
         return GroundTruth()
+    if name == "likelihood":
+        return Likelihood(Sensor(cover=cover) if sensor is None else sensor, readout)
     if name == "open-loop":
         return OpenLoop(desired)
     if name not in TRAINED:

@@ -91,7 +91,7 @@ class Args:
     workers: int = 1
     """Processes running trials at once; results do not depend on it."""
     estimator: str = "model"
-    """model, baseline (height only), ground-truth or open-loop."""
+    """model, baseline (height only), ground-truth, open-loop or likelihood (`capsim.learning.estimators`)."""
     baselines: bool = False
     """Also run the height-only baseline and the open-loop line for the same table."""
     seed: int = 0
@@ -186,7 +186,8 @@ class Args:
 
 
 def _estimator(name: str, args: Args) -> PoseEstimator:
-    return make_estimator(name, model=args.model_path, cover=args.cover, desired=SCENARIOS[args.scenarios[0]].task.desired)
+    return make_estimator(name, model=args.model_path, cover=args.cover, desired=SCENARIOS[args.scenarios[0]].task.desired,
+                          readout=args.world.readout)
 
 
 def check(args: Args, sensor: SensorModel | None = None) -> None:
