@@ -46,6 +46,11 @@ and the collection goes on from there at the next control period; the stops are 
 whose command segment holds its time t (ends[i] < t <= ends[i + 1]). The tracking error is
 measured at the end of every control period, between the commanded sensor pose and the actual one.
 
+The wet cloth. With a wet-cloth sensor the scene carries the washcloth flex of the bathing trials
+(`capsim.world.washcloth`), laid flat under the plate at the start: where it touches the skin it
+pushes back on the compliant arm, which then lags its command more, and the labels stay the
+forward kinematics.
+
 Readings: the sensor fast path (`Sensor.capacitance`, floating mode) on the capsules in the
 sensor frame, evaluated in batches, then one seeded `Teensy` per location stream (seed from
 (seed, location)). Its noise runs on across the stream; its drifts are drawn afresh from their
@@ -408,7 +413,8 @@ def collect_location(
     stored = stored_iterations(out, location, iterations, chunk)
     limb = "arm" if location in traversal.LIMB_LOCATIONS["arm"] else "leg"
     try:
-        scene = scenes.build_scene(person, POSTURES[limb], cover="none")
+        # The wet cloth rides on the plate as in the trials, pushing back where it touches the skin.
+        scene = scenes.build_scene(person, POSTURES[limb], cover="wet_cloth" if getattr(sensor, "cover", None) == "wet_cloth" else "none")
     except ValueError as error:
         raise CollectionError(f"{location}: {error}") from error
     capsules = scene.limb_capsules_world()
@@ -421,13 +427,15 @@ def collect_location(
     path = CommandPath(start, targets, speeds)
     wanted = path.at(_period_ends(path.duration))
     commands = site.lift(wanted)
-    ik = solve_ik(scene.model, site.sensor_pose(start))
+    ik = solve_ik(scene.ik_model, site.sensor_pose(start))
     if not ik.converged:
         raise CollectionError(
             f"the arm cannot reach the {location} of {person}: {ik.position_error * 1000:.1f} mm, "
             f"{ik.rotation_error:.3f} rad from the start pose"
         )
     scene.set_joint_positions(ik.q[scene.arm_qpos_index])
+    if scene.cloth is not None:
+        scene.cloth.lay_on(scene.data)
     robot = _Robot(scene, site, commands)
     teensy = Teensy(readout, np.random.default_rng([_READOUT, seed, LOCATIONS.index(location)]))
 

@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -255,6 +256,14 @@ class Follower:
         """Distance (m) of the sensor along the limb's traversal."""
         scene = self.scene
         return traversal.traversal_progress(scene.limb_capsules_world(), scene.limb, scene.sensor_pose()[:3, 3])
+
+    def clearance(self, reach: float = 0.05) -> float:
+        """The least distance (m) between the robot's rigid geoms and the limb now (`reach` where none is nearer)."""
+        scene = self.scene
+        model, data = scene.model, scene.data
+        robot = [model.geom(name).id for name in scene.robot_geom_names]
+        limb = [model.geom(name).id for name in scene.limb_geom_names]
+        return min(mujoco.mj_geomDistance(model, data, r, g, reach, None) for r in robot for g in limb)
 
     @property
     def stop_reason(self) -> str | None:

@@ -14,6 +14,7 @@ world/sensor                         pose of the sensor site (per frame)
 world/sensor/electrodes              the six electrodes, coloured by reading
 world/limb                           limb capsules, world frame
 world/powder                         powder particles (bathing): blue while on the skin, pale once wiped
+world/cloth                          the washcloth (bathing): its flex as a triangle mesh, per frame
 readings/e0 ... readings/e5          the readings of electrodes 0-5 (capsim.sensing.sensor's order), as given
 labels/<name>/truth, .../estimate    p_y, p_z (m), theta_y, theta_z (rad)
 force                                force magnitude (N)
@@ -58,6 +59,7 @@ _LIMB_COLOR = (230, 190, 160, 200)
 _POWDER_COLOR = (30, 90, 230)
 _WIPED_COLOR = (225, 230, 240)
 _POWDER_RADIUS = 0.002  # drawn radius of a particle (m)
+_CLOTH_COLOR = (240, 240, 250, 255)
 _IDLE_ELECTRODE_COLOR = (184, 115, 51)  # copper
 
 
@@ -257,6 +259,7 @@ class Recorder:
         force: np.ndarray | float | None = None,
         capsules: np.ndarray | None = None,
         powder: tuple[np.ndarray, np.ndarray] | None = None,
+        cloth: tuple[np.ndarray, np.ndarray] | None = None,
         scalars: Mapping[str, float] | None = None,
     ) -> None:
         """Log one frame at simulated time `t` (s).
@@ -265,7 +268,8 @@ class Recorder:
         `mj_forward` or `mj_step`); `readings` (6,) in the caller's unit; `labels` and
         `estimate` (4,) as (p_y, p_z, theta_y, theta_z); `force` a vector (3,) or a magnitude (N);
         `capsules` (M, 7) limb capsules in the world frame; `powder` (positions (N, 3) in the
-        world frame, wiped (N,) booleans); `scalars` extra named values.
+        world frame, wiped (N,) booleans); `cloth` (vertex positions (V, 3) in the world frame,
+        triangles (M, 3) as vertex indices); `scalars` extra named values.
         """
         if self._closed:
             raise RuntimeError(f"recording {str(self.path)!r} is closed")
@@ -288,6 +292,13 @@ class Recorder:
             if positions.ndim != 2 or positions.shape[1] != 3 or wiped.shape != (len(positions),):
                 raise ValueError(f"powder must be positions (N, 3) and wiped (N,), got {positions.shape}, {wiped.shape}")
             _vector(positions, positions.shape, "powder positions")
+        if cloth is not None:
+            vertices, triangles = np.asarray(cloth[0], dtype=float), np.asarray(cloth[1])
+            if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3 or (
+                    triangles.size and not (0 <= triangles.min() and triangles.max() < len(vertices))):
+                raise ValueError(f"cloth must be vertices (V, 3) and triangles (M, 3) of them, got {vertices.shape}, "
+                                 f"{triangles.shape}")
+            _vector(vertices, vertices.shape, "cloth vertices")
         scalar_values = {}
         for name, value in (scalars or {}).items():
             if not (isinstance(name, str) and name):
@@ -318,6 +329,9 @@ class Recorder:
         if powder is not None:
             colors = np.where(wiped[:, None], _WIPED_COLOR, _POWDER_COLOR).astype(np.uint8)
             stream.log("world/powder", rr.Points3D(positions, colors=colors, radii=_POWDER_RADIUS))
+        if cloth is not None:
+            stream.log("world/cloth", rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles,
+                                                albedo_factor=_CLOTH_COLOR))
         for name, value in scalar_values.items():
             stream.log(f"scalars/{rr.escape_entity_path_part(name)}", rr.Scalars(value))
 

@@ -15,18 +15,23 @@ retreat          5 cm (the sleeve 5 cm further from the arm)  2 cm (the cloth of
 press limit      1 cm (`capsim.loop.follow.MAX_LEAD`)         none: the contact force is the lead through
                                                               the compliant arm (`capsim.loop.follow`)
 start height     5 cm above the limb                          1 cm
-setup            the `Sleeve` watch (`World.sleeve_radius_m`) the washcloth (`World.cloth_modulus_pa`,
-                                                              `cloth_thickness_m`) laid on the skin
-                                                              (`Washcloth.rest_on_limb`); the `Powder`
+setup            the `Sleeve` watch (`World.sleeve_radius_m`) the washcloth flex (`World.cloth_modulus_pa`,
+                                                              `cloth_thickness_m`) on the soft limb
+                                                              (`World.tissue_modulus_pa`), laid flat
+                                                              under the plate and settled for the first
+                                                              window; the `Powder`
                                                               (`World.wipe_pressure_pa`)
 watch each tick  `Sleeve.update`; its failure (snag, slipped  `Powder.update`
                  off) stops the episode unless a force stop
                  came first
 success          the end of the limb with the sleeve around   all visible powder wiped without a force
                  the upper arm, no force stop, no failure     stop
+end              the end of the traversal                     the end, or a stall within half the
+                                                              cloth of it (`Bathing.stalled`)
 metrics          min_sleeve_slack_cm, snagged, slipped        powder_particles, powder_remaining,
-                                                              powder_fraction_removed, powder_removed_at_pa,
-                                                              powder_centre_removed_at_pa
+                                                              powder_fraction_removed, powder_removed_at_pa
+                                                              (and per band), powder_removed_by_arc_cm,
+                                                              cloth_contact_fraction, stalled
 comfortable      5 N                                          10 N
 force (reward)
 ================ ============================================ ============================================
@@ -65,7 +70,7 @@ from capsim.loop.monitor import SensorMonitor
 from capsim.loop.policy import BATHING_TARGET, DRESSING_TARGET, LoopOptions
 from capsim.loop.sleeve import Sleeve
 from capsim.sensing.readout import ReadoutConfig
-from capsim.world import human, robot, washcloth
+from capsim.world import human, robot, tissue, traversal, washcloth
 from capsim.world import powder as powders
 from capsim.world import scene as scenes
 from capsim.world.powder import Powder
@@ -94,15 +99,17 @@ class World:
     """Compressive modulus (Pa) of the bathing washcloth (`capsim.world.washcloth`)."""
     cloth_thickness_m: float = washcloth.THICKNESS
     """Uncompressed thickness (m) of the bathing washcloth (`capsim.world.washcloth`)."""
+    tissue_modulus_pa: float = tissue.MODULUS
+    """Effective modulus (Pa) of the limbs' soft tissue under the washcloth (`capsim.world.tissue`)."""
     wipe_pressure_pa: float = powders.MIN_PRESSURE
-    """Mean cloth pressure (Pa) that wipes powder off (`capsim.world.powder`)."""
+    """Cloth contact pressure (Pa) that wipes powder off (`capsim.world.powder`)."""
     arm_gains: str = robot.DEFAULT_GAINS
     """Name of the arm's joint PID gain set (`capsim.world.robot.ARM_GAINS`)."""
 
     def __post_init__(self) -> None:
         if self.arm_gains not in robot.ARM_GAINS:
             raise ValueError(f"unknown arm_gains {self.arm_gains!r}; expected one of {', '.join(robot.ARM_GAINS)}")
-        for name in ("motion_period_s", "sleeve_radius_m", "cloth_modulus_pa", "cloth_thickness_m"):
+        for name in ("motion_period_s", "sleeve_radius_m", "cloth_modulus_pa", "cloth_thickness_m", "tissue_modulus_pa"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -173,6 +180,10 @@ class Task(ABC):
     def failure(self, episode: Episode) -> str | None:
         """The task's own failure so far that stops the episode (None: none)."""
         return None
+
+    def stalled(self, episode: Episode) -> bool:
+        """Whether the traverse has gone as far as it can before the end of the limb (its stop is then "end")."""
+        return False
 
     @abstractmethod
     def success(self, episode: Episode) -> bool:
@@ -254,13 +265,31 @@ class Bathing(Task):
     start_height = 0.01
     comfortable_force = 10.0
 
+    stall_window = 10
+    """Control periods (1 s) over which a traverse that advances less than `stall_progress` has stalled."""
+    stall_progress = 0.001
+    """Progress (m) under which the traverse has stalled."""
+    stall_clearance = 0.001
+    """How far (m) beyond the IK's collision margin the rigid tool may be from the limb for the margin
+    to count as holding it."""
+
     def prepare_scene(self, scene: scenes.Scene, world: World) -> None:
-        """Give the washcloth the world's modulus and thickness (the compiled model is left as built
-        where they are the defaults) and lay it on the skin (`Washcloth.rest_on_limb`)."""
-        cloth = washcloth.Washcloth(scene.model, scene.limb_geom_names)
-        if (world.cloth_modulus_pa, world.cloth_thickness_m) != (washcloth.COMPRESSIVE_MODULUS, washcloth.THICKNESS):
-            cloth.configure(modulus=world.cloth_modulus_pa, thickness=world.cloth_thickness_m)
-        cloth.rest_on_limb(scene.data)
+        """Give the washcloth the world's cloth and the limb the world's tissue (`capsim.world.scene.dress_cloth`):
+        the cloth is laid flat under the plate; it drapes and settles during the start hold."""
+        scenes.dress_cloth(scene, cloth_modulus=world.cloth_modulus_pa, cloth_thickness=world.cloth_thickness_m,
+                           tissue_modulus=world.tissue_modulus_pa)
+
+    def stalled(self, episode: Episode) -> bool:
+        """The stall rule: the sensor has advanced less than `stall_progress` in the last `stall_window`
+        control periods, within half the folded cloth of the traversal's end, while the rigid tool is
+        within `stall_clearance` of the IK's collision margin from the limb (the margin holds it
+        there: the plate cannot be placed level at the end of a leg, whose foot rises beyond it)."""
+        history, follower = episode.progress, episode.follower
+        if len(history) <= self.stall_window or history[-1] < follower.length - 0.5 * washcloth.FOLDED_SIDE:
+            return False
+        if history[-1] - history[-1 - self.stall_window] >= self.stall_progress:
+            return False
+        return follower.clearance() <= follower.controller.collision_margin + self.stall_clearance
 
     def make_watch(self, scene: scenes.Scene, world: World) -> Powder:
         return Powder(scene, min_pressure=world.wipe_pressure_pa)
@@ -276,16 +305,20 @@ class Bathing(Task):
         return episode.stop != "force" and episode.watch.remaining == 0
 
     def metrics(self, episode: Episode) -> dict:
-        """The powder's fractions, also at each of `capsim.world.powder.THRESHOLDS`, and the same for
-        the particles within `capsim.world.powder.CENTRE_HALF_WIDTH` of the top line."""
+        """The powder's fractions, also at each of `capsim.world.powder.THRESHOLDS` and in each of its
+        BANDS (by half-width in cm), the fraction wiped against the distance from the top line, how
+        much of the time the cloth touched the skin, and whether the traverse ended in a stall."""
         powder = episode.watch
         return {
             "powder_particles": len(powder),
             "powder_remaining": powder.remaining,
             "powder_fraction_removed": powder.fraction_removed,
             "powder_removed_at_pa": {f"{p:g}": powder.fraction_removed_at(p) for p in powders.THRESHOLDS},
-            "powder_centre_removed_at_pa": {f"{p:g}": powder.fraction_removed_at(
-                p, band_half_width=powders.CENTRE_HALF_WIDTH) for p in powders.THRESHOLDS},
+            "powder_removed_by_band_cm": {f"{100 * band:g}": {f"{p:g}": powder.fraction_removed_at(
+                p, band_half_width=band) for p in powders.THRESHOLDS} for band in powders.BANDS},
+            "powder_removed_by_arc_cm": powder.removed_by_arc(),
+            "cloth_contact_fraction": powder.contact_fraction,
+            "stalled": episode.follower.stop_reason is None and self.stalled(episode),
         }
 
     def info(self, episode: Episode) -> dict:
@@ -294,6 +327,7 @@ class Bathing(Task):
     def record_frame(self, episode: Episode) -> dict:
         powder, capsules = episode.watch, episode.scene.limb_capsules_world()
         return {"powder": (powder.positions(capsules), powder.wiped),
+                "cloth": (episode.scene.cloth.positions(episode.scene.data), episode.scene.cloth.triangles),
                 "scalars": {"powder_remaining": float(powder.remaining),
                             "powder_fraction_removed": float(powder.fraction_removed)}}
 
@@ -310,6 +344,8 @@ class Episode:
         self.task = task
         self.follower = follower
         self.watch = watch
+        self.progress: list[float] = []
+        """The sensor's progress (m) along the traversal after each control period."""
 
     @property
     def scene(self) -> scenes.Scene:
@@ -330,6 +366,7 @@ class Episode:
         """Apply one action u (4,) computed at the estimate y_hat (4,; default 0: a plain step of the
         sensor frame, `capsim.loop.follow`), run one control period, then the task's watch."""
         self.follower.act(action, estimate)
+        self.progress.append(self.follower.progress())
         self.task.after_step(self)
 
     @property
@@ -345,10 +382,13 @@ class Episode:
     @property
     def stop(self) -> str | None:
         """None while the episode runs; else "force" once the force stop has tripped, or the task's
-        failure, or the follower's stop ("end", "time", "fault")."""
+        failure, or the follower's stop ("end", "time", "fault"), or "end" where the task's traverse
+        has stalled short of the end (`Task.stalled`)."""
         reason, failure = self.follower.stop_reason, self.failure
         if reason is None and failure is None:
-            return None
+            if self.halted or not self.task.stalled(self):
+                return None
+            reason = "end"
         return "force" if self.halted else failure or reason
 
     def success(self) -> bool:

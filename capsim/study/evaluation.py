@@ -47,7 +47,7 @@ from capsim.processes import die_with_parent, ordered_results, stop_workers
 from capsim.sensing.readout import ReadoutConfig
 from capsim.sensing.sensor import Sensor
 from capsim.study.report import FIGURES, draw_figures, report
-from capsim.world import human, washcloth
+from capsim.world import human, tissue, washcloth
 from capsim.world.powder import MIN_PRESSURE
 from capsim.world.robot import DEFAULT_GAINS
 from capsim.world.scene import SLEEVE_RADIUS
@@ -108,8 +108,10 @@ class Args:
     """Compressive modulus (Pa) of the bathing washcloth."""
     cloth_thickness: float = washcloth.THICKNESS
     """Uncompressed thickness (m) of the bathing washcloth."""
+    tissue_modulus: float = tissue.MODULUS
+    """Effective modulus (Pa) of the limbs' soft tissue under the bathing washcloth."""
     wipe_pressure: float = MIN_PRESSURE
-    """Mean cloth pressure (Pa) that wipes powder off (bathing success)."""
+    """Cloth contact pressure (Pa) that wipes powder off (bathing success; 0: any touch)."""
     arm_gains: str = DEFAULT_GAINS
     """Gain set of the arm's joint PIDs (capsim.world.robot.ARM_GAINS): lab, lab-low, pr2 or soft-pd."""
     loop_off: tuple[str, ...] = ()
@@ -155,7 +157,8 @@ class Args:
         readout = ReadoutConfig(drift_std_counts=self.drift_pin, gain_drift_std=self.drift_gain)
         return World(motion_period_s=self.motion_period, readout=readout, sleeve_radius_m=self.sleeve_radius,
                      loop=LoopOptions.without(*self.loop_off), cloth_modulus_pa=self.cloth_modulus,
-                     cloth_thickness_m=self.cloth_thickness, wipe_pressure_pa=self.wipe_pressure,
+                     cloth_thickness_m=self.cloth_thickness, tissue_modulus_pa=self.tissue_modulus,
+                     wipe_pressure_pa=self.wipe_pressure,
                      arm_gains=self.arm_gains)
 
     @property
@@ -343,8 +346,13 @@ def summarise(trials: list[dict], names: Sequence[str]) -> dict:
         else:
             summary["powder_remaining"] = mean("powder_remaining")
             summary["powder_fraction_removed"] = mean("powder_fraction_removed")
-            for curve in ("powder_removed_at_pa", "powder_centre_removed_at_pa"):
+            summary["cloth_contact_fraction"] = mean("cloth_contact_fraction")
+            summary["stalls"] = sum(m.get("stalled", False) for m in metrics)
+            for curve in ("powder_removed_at_pa", "powder_removed_by_arc_cm"):
                 summary[curve] = {key: float(np.mean([m[curve][key] for m in metrics]))
                                   for key in (metrics[0][curve] if metrics else ())}
+            summary["powder_removed_by_band_cm"] = {band: {key: float(np.mean(
+                [m["powder_removed_by_band_cm"][band][key] for m in metrics])) for key in thresholds}
+                for band, thresholds in (metrics[0]["powder_removed_by_band_cm"].items() if metrics else ())}
         out[name] = summary
     return out

@@ -57,6 +57,22 @@ def report(results: dict) -> str:
                 f"| {_cell(row['mean_abs_py_cm'])} | {_cell(row['mean_force_n'])} / {_cell(row['max_force_n'])} "
                 f"| {row['force_stops']} | {notes} |"
             )
+    bathing = [n for n in config["scenarios"] if "powder_removed_by_band_cm" in results["scenarios"][n]]
+    if bathing:
+        lines += ["", "The powder (fraction wiped, mean over the trials; success asks for all of the +-2 cm band at "
+                  "the trial's threshold): by band at 0 Pa (touch) / at 667 Pa (5 mmHg), by distance from the top "
+                  "line at 0 Pa, how much of the time the cloth touched the skin, and the traverses that ended in a "
+                  "stall short of the end:", "",
+                  "| scenario | estimator | +-1 cm | +-2 cm | +-3 cm | by arc 0 / 1 / 2 / 3 cm | cloth contact | stalls |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name in bathing:
+            for estimator, table in tables.items():
+                row = table[name]
+                bands = " | ".join(f"{_cell(b.get('0'), 2)} / {_cell(b.get('667'), 2)}"
+                                   for b in row["powder_removed_by_band_cm"].values())
+                arc = " / ".join(_cell(v, 2) for v in row["powder_removed_by_arc_cm"].values())
+                lines.append(f"| {name} | {estimator} | {bands} | {arc} | {_cell(row['cloth_contact_fraction'], 3)} "
+                             f"| {row['stalls']} |")
     lines += [
         "",
         "Estimation error during the trials (mean absolute error against the scene's label):",

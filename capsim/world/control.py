@@ -173,18 +173,22 @@ class Controller:
                 f"got {control_period}"
             )
         self.scene = scene
+        self.collision_margin = float(collision_margin)
+        """How close (m) the IK lets the robot's rigid geoms come to the limb."""
         self.monitor = ForceMonitor() if monitor is None else monitor
         self.control_period = float(control_period)
         self.max_speed = float(max_speed)
         self.max_angular_speed = float(max_angular_speed)
         self._substeps = round(substeps)
         self._substep = self._substeps
-        self.configuration = mink.Configuration(model)
+        ik_model = scene.ik_model  # the arm's world without the washcloth's flex (its qpos comes first)
+        self._nq = ik_model.nq
+        self.configuration = mink.Configuration(ik_model)
         self._frame_task = mink.FrameTask(SENSOR_SITE, "site", position_cost=1.0, orientation_cost=0.5)
-        self._posture_task = mink.PostureTask(model, cost=posture_cost)
+        self._posture_task = mink.PostureTask(ik_model, cost=posture_cost)
         self._limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model),
-            mink.VelocityLimit(model, JOINT_VELOCITY_LIMITS),
+            mink.ConfigurationLimit(ik_model),
+            mink.VelocityLimit(ik_model, JOINT_VELOCITY_LIMITS),
         ]
         if avoid_collisions:
             # mink 1.3 bounds the step's approach by gain * (distance - margin) / dt although its
@@ -192,7 +196,7 @@ class Controller:
             # close 85 % of the gap to the margin.
             self._limits.append(
                 mink.CollisionAvoidanceLimit(
-                    model,
+                    ik_model,
                     [(list(scene.robot_geom_names), list(scene.limb_geom_names))],
                     gain=COLLISION_GAIN * min(self.control_period, 1.0),
                     minimum_distance_from_collisions=collision_margin,
@@ -200,7 +204,7 @@ class Controller:
                 )
             )
         self._actuated = model.jnt_qposadr[model.actuator_trnid[:, 0]]
-        self._command = scene.data.qpos.copy()
+        self._command = scene.data.qpos[:self._nq].copy()
         self._posture_task.set_target(self._command)
         self._ramp_from = self._command[self._actuated].copy()
         self._ramp_to = self._ramp_from.copy()
@@ -296,7 +300,7 @@ class Controller:
     def _halt(self) -> None:
         """Freeze the position targets at the arm's current configuration, the integral emptied."""
         self._integral[:] = 0.0
-        self._command = self.scene.data.qpos.copy()
+        self._command = self.scene.data.qpos[:self._nq].copy()
         self._ramp_from = self._command[self._actuated].copy()
         self._ramp_to = self._ramp_from.copy()
         if self.retreat:  # hold the arm against gravity, pressing on nothing

@@ -35,7 +35,7 @@ import numpy as np
 from capsim import resources
 from capsim.constants import COVERS, Cover
 from capsim.geometry import capsules_to_parent
-from capsim.world import human
+from capsim.world import human, tissue, washcloth
 from capsim.world.ik import solve_ik
 from capsim.world.robot import (
     ARM_JOINTS,
@@ -67,7 +67,7 @@ SLEEVE_RADIUS = 0.11
 """Radius (m) of the gown sleeve opening (see assets/sensor_tool.xml)."""
 ELECTRODE_GEOMS = tuple(f"electrode_{i}" for i in range(6))
 TOOL_GEOMS = ("tool_handle", "ft_sensor", "tool_bracket", "tool_post", "sensor_plate") + ELECTRODE_GEOMS
-"""Rigid tool geoms (the washcloth pad is separate: it is meant to touch the skin)."""
+"""Rigid tool geoms (the washcloth is a flex, not a geom: it is meant to touch the skin)."""
 LIMB_GEOMS = ("limb_0", "limb_1", "limb_2")
 """Limb capsules, proximal -> distal (upper arm, forearm, hand or thigh, shin, foot)."""
 
@@ -130,9 +130,10 @@ class Scene:
 
     Attributes: model, data, person (`human.Person`), posture, limb ("arm" or "leg"), cover,
     motion, limb_root (world <- limb root, 4x4), arm_joint_names (ARM_JOINTS), arm_qpos_index
-    (their qpos addresses), limb_geom_names (LIMB_GEOMS) and robot_geom_names (the robot's
-    geoms that collide with the limb, all but the washcloth's elements (`capsim.world.washcloth`),
-    which are meant to touch it).
+    (their qpos addresses), limb_geom_names (LIMB_GEOMS), robot_geom_names (the robot's geoms
+    that collide with the limb), ik_model (the model without the washcloth's flex, for inverse
+    kinematics: its qpos is the first ik_model.nq entries of the scene's, the flex's vertices
+    come last) and cloth (the `capsim.world.washcloth.Washcloth`, or None without one).
     """
 
     def __init__(
@@ -143,8 +144,10 @@ class Scene:
         cover: Cover,
         motion: human.Motion | None,
         limb_root: np.ndarray,
+        ik_model: mujoco.MjModel | None = None,
     ):
         self.model = model
+        self.ik_model = model if ik_model is None else ik_model
         self.data = mujoco.MjData(model)
         self.person = person
         self.posture = posture
@@ -157,9 +160,10 @@ class Scene:
         self.robot_geom_names = tuple(
             name
             for name in (model.geom(g).name for g in range(model.ngeom))
-            if model.geom(name).contype[0] == 1 and not name.startswith("washcloth")
+            if model.geom(name).contype[0] == 1
         )
         self.arm_qpos_index = arm_qpos_index(model)
+        self.cloth = washcloth.Washcloth(model, LIMB_GEOMS) if cover == "wet_cloth" else None
         self._ft_site = model.site(FT_SITE).id
         self._tool_body = model.site(FT_SITE).bodyid[0]
         mocap = [int(model.body(name).mocapid[0]) for name in LIMB_GEOMS]
@@ -392,13 +396,33 @@ def build_scene(
     spec.option.timestep = TIMESTEP
     _add_limb(spec, human.limb_capsules(subject, posture, 0.0, motion))
     _add_room(spec)
-    scene = Scene(spec.compile(), subject, posture, cover, motion, root)
+    ik_model = None
+    if cover == "wet_cloth":
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE  # the flex's elasticity needs it
+        ik_model = spec.compile()
+        washcloth.attach(spec)
+    scene = Scene(spec.compile(), subject, posture, cover, motion, root, ik_model)
 
-    result = solve_ik(scene.model, start_pose(scene.limb_capsules_world(0.0), posture, start_height))
+    result = solve_ik(scene.ik_model, start_pose(scene.limb_capsules_world(0.0), posture, start_height))
     if not result.converged:
         raise ValueError(
             f"the arm cannot reach the start of the {posture} run for {person}: "
             f"{result.position_error * 1000:.1f} mm, {result.rotation_error:.3f} rad from the target"
         )
     scene.set_joint_positions(result.q[scene.arm_qpos_index])
+    if scene.cloth is not None:
+        dress_cloth(scene)
     return scene
+
+
+def dress_cloth(scene: Scene, *, cloth_modulus: float = washcloth.COMPRESSIVE_MODULUS,
+                cloth_thickness: float = washcloth.THICKNESS, tissue_modulus: float = tissue.MODULUS) -> None:
+    """Give a washcloth scene its cloth (`capsim.world.washcloth`: modulus Pa, thickness m) and its soft
+    limb (`capsim.world.tissue`: modulus Pa), and lay the cloth flat under the plate where it is now."""
+    cloth = scene.cloth
+    if cloth is None:
+        raise ValueError("the scene has no washcloth")
+    cloth.configure(modulus=cloth_modulus, thickness=cloth_thickness)
+    tissue.soften(scene.model, cloth.limb_geoms, contact_mass=cloth.contact_mass, contact_area=washcloth.ELEMENT_AREA,
+                  friction=washcloth.FRICTION, adhesion=washcloth.ADHESION, modulus=tissue_modulus)
+    cloth.lay_on(scene.data)
