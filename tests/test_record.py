@@ -57,6 +57,7 @@ def record_frames(recorder, model, frames, start=0):
             force=[0.0, 0.0, 0.5 * i],
             capsules=[[0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.04], [0.3, 0.0, 0.0, 0.3, 0.2, -0.1, 0.03]],
             powder=(np.array([[0.1, 0.0, 0.04], [0.2, 0.0, 0.04]]), np.array([i >= 10, False])),
+            cloth=(np.array([[0.0, 0.0, 0.05], [0.1, 0.0, 0.05 - 0.001 * i], [0.0, 0.1, 0.05]]), np.array([[0, 1, 2]])),
             scalars={"height cm": 5.0 + i},
         )
 
@@ -108,7 +109,7 @@ def test_recording_reads_back(model, tmp_path):
     assert "/world/bodies/arm/geoms/hidden" not in rows  # group 3 not asked for
     assert "/world/bodies/world" not in rows  # the world body's frame is the world's: no pose logged
     for entity in ("/world/bodies/arm", "/world/bodies/tool", "/world/sensor", "/world/sensor/electrodes",
-                   "/world/limb", "/world/powder", "/force", r"/scalars/height\ cm"):  # fmt: skip
+                   "/world/limb", "/world/powder", "/world/cloth", "/force", r"/scalars/height\ cm"):  # fmt: skip
         assert rows[entity][1] == FRAMES, entity
     for i in range(6):
         assert rows[f"/readings/e{i}"] == (1, FRAMES)
@@ -130,6 +131,10 @@ def test_recording_reads_back(model, tmp_path):
     # the powder: the first particle wiped by the last frame, the second still on the skin
     colors = last_row(path, "/world/powder")["colors"]
     assert colors[0] != colors[1]
+
+    # the cloth: its vertices as they were in the last frame (the second one sagging)
+    cloth = last_row(path, "/world/cloth")
+    np.testing.assert_allclose(np.array(cloth["vertex_positions"])[1], [0.1, 0.0, 0.05 - 0.001 * (FRAMES - 1)], atol=1e-6)
 
     # the electrodes coloured by reading over the range seen so far: the last frame's e5 is the
     # largest reading of the run and gets the top of the colour map
@@ -188,5 +193,7 @@ def test_bad_input(model, tmp_path):
             recorder.log(0.0, data, scalars={"x": float("inf")})
         with pytest.raises(ValueError, match="powder"):
             recorder.log(0.0, data, powder=(np.zeros((3, 3)), np.zeros(2, dtype=bool)))
+        with pytest.raises(ValueError, match="cloth"):
+            recorder.log(0.0, data, cloth=(np.zeros((3, 3)), np.array([[0, 1, 3]])))
         with pytest.raises(ValueError, match="MjData of the recorder's model"):
             recorder.log(0.0, mujoco.MjData(other))

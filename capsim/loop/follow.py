@@ -287,7 +287,7 @@ class Follower:
             self._run_period()
         self._started_at = self.scene.time
         # The rate-aware stop from the traverse on: the first window holds the start while the
-        # simulation settles (the washcloth's elements drop onto the skin).
+        # simulation settles (the washcloth drapes onto the skin).
         self.controller.monitor.lookahead = FORCE_LOOKAHEAD if self.options.rate_aware_stop else 0.0
         self.controller.monitor.peak = 0.0
         for jerk in self.jerks:

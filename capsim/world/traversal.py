@@ -26,8 +26,9 @@ TRAVERSALS: dict[str, tuple[tuple[int, float, float], ...]] = {
 """Path of the tool along a limb: (capsule index, start fraction, end fraction) per segment,
 fractions from the capsule's proximal end. Arm: hand centre -> wrist -> elbow -> shoulder.
 Leg: thigh (20 % from the hip) -> knee -> towards the ankle, ending 15 % of the shin before it,
-where the front edge of the 11.5 cm washcloth reaches the ankle (beyond, the rigid pad would
-run onto the rising foot)."""
+where the front edge of the 11.5 cm plate reaches the ankle (beyond, the plate would run onto
+the rising foot; the bathing task's stall rule, `capsim.loop.task.Bathing.stalled`, ends a traverse
+that the IK's collision margin holds short of it)."""
 
 COLLECTION_LOCATIONS: dict[str, tuple[int, float]] = {
     "wrist": (1, 0.9),
