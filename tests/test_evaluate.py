@@ -166,8 +166,11 @@ def test_shipped_model_runs_the_main_job(task, cover, tmp_path, capsys):
     model = resources.model_file(cover)
     checkpoint = torch.load(model, weights_only=True)
     assert checkpoint["config"]["sensor"]["cover"] == cover
-    # Both models: the paper's recipe for 20 epochs on a collection with the current readout model (README).
-    assert checkpoint["info"]["epochs"] == 20
+    # The paper's recipe on a collection with the current readout model (README): the gown model 20
+    # epochs, its last; the wet-cloth model 10 epochs, the best-validation one kept.
+    assert checkpoint["info"]["epochs"] == {"gown": 20, "wet_cloth": 10}[cover]
+    if cover == "wet_cloth":
+        assert 1 <= checkpoint["info"]["best_epoch"] <= 10
     readout = checkpoint["config"]["sensor"]["readout"]
     assert (readout["drift_std_counts"], readout["gain_drift_std"]) == (
         ReadoutConfig().drift_std_counts, ReadoutConfig().gain_drift_std)
