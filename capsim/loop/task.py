@@ -70,7 +70,7 @@ from capsim.loop.monitor import SensorMonitor
 from capsim.loop.policy import BATHING_TARGET, DRESSING_TARGET, LoopOptions
 from capsim.loop.sleeve import Sleeve
 from capsim.sensing.readout import ReadoutConfig
-from capsim.world import human, robot, tissue, traversal, washcloth
+from capsim.world import human, robot, tissue, washcloth
 from capsim.world import powder as powders
 from capsim.world import scene as scenes
 from capsim.world.powder import Powder

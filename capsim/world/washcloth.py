@@ -2,14 +2,15 @@
 
 The paper wipes with "a soft wet washcloth attached to the bottom" of the tool, and "the force
 it applies is distributed across a large soft washcloth". Here that cloth is a 2D flex (a
-GRID x GRID shell of vertices, `cloth_xml`) hung under the plate: the vertices within the
-plate's 115 x 85 mm footprint are attached to it (one MuJoCo connect equality each, to the
+GRID x GRID shell of vertices, `cloth_spec`, added to a scene by `attach`) hung under the plate:
+the vertices within the plate's 115 x 85 mm footprint are attached to it (one MuJoCo connect equality each, to the
 carrier body `washcloth` at the sensor site), the rest overhang the plate on every side and
 drape over the limb under their weight, their bending stiffness and the wet cloth's adhesion
 to the skin. Where the cloth touches the skin, and how hard, comes from the flex's contacts.
 
 Parameters and where they come from (chosen from these sources before any trial was run;
-experiments/sweeps sweep the thickness, the tissue and the wipe threshold):
+experiments/sweeps sweep the thickness, the pile's modulus and the tissue's; every trial reports every
+wipe threshold):
 
 - Size and fold: a washcloth is about 33 x 33 cm (13 x 13 in; textileschool.com "Terry
   towels", size table). Folded in half twice, the usual way to hold one flat in the hand and the
@@ -54,8 +55,8 @@ experiments/sweeps sweep the thickness, the tissue and the wipe threshold):
   contacts, so the limb carries this friction for them.
 - Numerics: the flex needs MuJoCo's discrete integrator (implicitfast is refused for flex
   elasticity, Euler diverges); it is stable at 2 ms steps. GRID = 9 (2.06 cm between
-  vertices) costs about 1.2 ms per physics step on one core (against 0.01 ms without the
-  cloth): 60 ms per control period. No self-collision (the folded layers are one shell).
+  vertices) costs 1.1-1.2 ms per physics step on one core, about 90 times the same scene without
+  the cloth: about 55 ms of physics per control period, a bathing trial at about real time. No self-collision (the folded layers are one shell).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ from capsim.world import tissue
 __all__ = [
     "ADHESION", "ADHESION_ENERGY", "BENDING_RIGIDITY", "BODY", "COMPRESSIVE_MODULUS", "ELEMENT_AREA", "FILM", "FOLDED_SIDE",
     "FRICTION", "GRID", "LAYERS", "MASS", "MAX_THICKNESS", "PLATE", "POISSON", "PREFIX", "SPACING", "TENSILE_STIFFNESS", "THICKNESS",
-    "Washcloth", "cloth_spec", "shell",
+    "Washcloth", "attach", "attached_grid", "cloth_spec", "shell",
 ]
 
 BODY = "washcloth"
