@@ -35,8 +35,7 @@ class Pressed:
     def place(self) -> None:
         """Put the cloth's vertices flat under the plate pose, shifted by `offset`."""
         cloth, data = self.built.cloth, self.built.data
-        local = np.column_stack([cloth.grid, np.full(len(cloth.grid), -0.5 * cloth.thickness)])
-        world = self.pose[:3, 3] + self.offset + local @ self.pose[:3, :3].T
+        world = self.pose[:3, 3] + self.offset + cloth.rest_layout() @ self.pose[:3, :3].T
         data.qpos[cloth.qpos_index] = world - self.built.model.body_pos[cloth.bodies]
         mujoco.mj_kinematics(self.built.model, data)
 

@@ -198,9 +198,13 @@ class Powder:
         """Where the cloth touches the particles now: the triangle over each particle that touches the
         skin (-1: none) and its contact pressure (Pa, NaN where none, so that no threshold, 0 Pa
         included, credits an untouched particle)."""
+        return self._under_cloth(scene, self._cloth.contacts(scene.data), self.positions(scene.limb_capsules_world()))
+
+    def _under_cloth(self, scene: scenes.Scene, contacts: tuple[np.ndarray, np.ndarray, np.ndarray],
+                     particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`touching` for the cloth's `contacts` now (`Washcloth.contacts`) and the particles' world positions."""
         cloth, data = self._cloth, scene.data
-        elements, _, forces = cloth.contacts(data)
-        particles = self.positions(scene.limb_capsules_world())
+        elements, _, forces = contacts
         over = np.full(len(particles), -1)
         pressure = np.full(len(particles), np.nan)
         if len(elements) == 0:
@@ -226,10 +230,11 @@ class Powder:
 
     def update(self, scene: scenes.Scene) -> None:
         """Wipe with the cloth where it is now; the slide is counted since the previous update."""
-        over, pressure = self.touching(scene)
-        vertices = self._cloth.positions(scene.data)
+        contacts = self._cloth.contacts(scene.data)
         particles = self.positions(scene.limb_capsules_world())
-        self.touching_ticks.append(bool(len(self._cloth.contacts(scene.data)[0])))
+        over, pressure = self._under_cloth(scene, contacts, particles)
+        vertices = self._cloth.positions(scene.data)
+        self.touching_ticks.append(bool(len(contacts[0])))
         last, self._last = self._last, (vertices, particles)
         if last is None:
             return

@@ -213,13 +213,16 @@ class Washcloth:
         """World positions (GRID^2, 3) of the vertices (the cloth's mid-surface)."""
         return data.xpos[self.bodies].copy()
 
+    def rest_layout(self) -> np.ndarray:
+        """The vertices laid flat in the sensor frame (GRID^2, 3): their mid-surface half a thickness
+        below the electrode face."""
+        return np.column_stack([self.grid, np.full(len(self.grid), -0.5 * self.thickness)])
+
     def rest_positions(self, data: mujoco.MjData) -> np.ndarray:
-        """World positions (GRID^2, 3) of the vertices laid flat under the plate where it is now,
-        their mid-surface half a thickness below the electrode face."""
+        """World positions (GRID^2, 3) of the vertices laid flat under the plate where it is now (`rest_layout`)."""
         origin = data.xpos[self.carrier]
         rotation = data.xmat[self.carrier].reshape(3, 3)
-        local = np.column_stack([self.grid, np.full(len(self.grid), -0.5 * self.thickness)])
-        return origin + local @ rotation.T
+        return origin + self.rest_layout() @ rotation.T
 
     def lay_on(self, data: mujoco.MjData) -> None:
         """Lay the cloth flat under the plate where it is now (vertices at rest), with each
@@ -229,9 +232,8 @@ class Washcloth:
         target = self.rest_positions(data)
         data.qpos[self.qpos_index] = target - model.body_pos[self.bodies]
         data.qvel[self.dof_index] = 0.0
-        local = np.column_stack([self.grid, np.full(len(self.grid), -0.5 * self.thickness)])[self.attached]
         model.eq_data[self.equalities, 0:3] = 0.0
-        model.eq_data[self.equalities, 3:6] = local
+        model.eq_data[self.equalities, 3:6] = self.rest_layout()[self.attached]
         mujoco.mj_forward(model, data)
 
     def configure(self, *, modulus: float | None = None, thickness: float | None = None) -> None:
